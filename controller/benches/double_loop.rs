@@ -26,12 +26,22 @@ fn params() -> DoubleLoopParams {
         },
         actions: ActionMap {
             max_step: 0.004,
-            damping: Bounds { min: 50.0, max: 2000.0 },
-            stiffness: Bounds { min: 50.0, max: 5000.0 },
+            damping: Bounds {
+                min: 50.0,
+                max: 2000.0,
+            },
+            stiffness: Bounds {
+                min: 50.0,
+                max: 5000.0,
+            },
             scale: ImpedanceScale::Log,
             outer: OuterImpedance::Variable,
         },
-        planner: PlannerParams { kp: 0.3, kd: 0.05, max_step: 0.005 },
+        planner: PlannerParams {
+            kp: 0.3,
+            kd: 0.05,
+            max_step: 0.005,
+        },
     }
 }
 
@@ -41,8 +51,12 @@ fn bench(c: &mut Criterion) {
     let q = layout.joints_for(&object).expect("layout reachable");
     let mut dl = DoubleLoop::new(layout.chain(), params(), &object);
     let target = Isometry3::translation(0.02, 0.01, 0.30);
-    dl.set_action(&target, &object, &[0.1, -0.2, 0.3, 0.0, 0.5, -0.5, 0.2, 0.2, 0.2])
-        .expect("valid action");
+    dl.set_action(
+        &target,
+        &object,
+        &[0.1, -0.2, 0.3, 0.0, 0.5, -0.5, 0.2, 0.2, 0.2],
+    )
+    .expect("valid action");
     let m = Measured {
         q,
         wrist: [
@@ -58,7 +72,9 @@ fn bench(c: &mut Criterion) {
             black_box(d.step(black_box(&m)).expect("step"))
         })
     });
-    c.bench_function("ur5e_forward", |b| b.iter(|| black_box(arm.forward(black_box(&q[0])))));
+    c.bench_function("ur5e_forward", |b| {
+        b.iter(|| black_box(arm.forward(black_box(&q[0]))))
+    });
     let pose = arm.forward(&q[0]);
     c.bench_function("ur5e_inverse_nearest", |b| {
         b.iter(|| black_box(arm.inverse_nearest(black_box(&pose), &q[0]).expect("ik")))

@@ -147,7 +147,9 @@ impl DoubleLoop {
             return Err(ControlError::NonFinite { input: "target" });
         }
         if !pose_is_finite(object) {
-            return Err(ControlError::NonFinite { input: "object pose" });
+            return Err(ControlError::NonFinite {
+                input: "object pose",
+            });
         }
         let (action, clipped) = self.params.actions.map(raw)?;
         let x_g = self
@@ -168,8 +170,7 @@ impl DoubleLoop {
         let object = self.chain.object_from_joints(&m.q);
         let next_step = (self.ramp_step + 1).min(self.params.substeps);
         let desired_p = self.ramp_at(next_step);
-        let object_desired =
-            Isometry3::from_parts(Translation3::from(desired_p), self.orientation);
+        let object_desired = Isometry3::from_parts(Translation3::from(desired_p), self.orientation);
 
         // Outer loop (Eq. 8): the object yields to the environment's force.
         let mut outer = self.outer;
@@ -242,10 +243,14 @@ fn check_measured(m: &Measured) -> Result<(), ControlError> {
         return Err(ControlError::NonFinite { input: "joints" });
     }
     if !m.wrist.iter().all(Wrench::is_finite) {
-        return Err(ControlError::NonFinite { input: "wrist wrench" });
+        return Err(ControlError::NonFinite {
+            input: "wrist wrench",
+        });
     }
     if !m.env.is_finite() {
-        return Err(ControlError::NonFinite { input: "environment wrench" });
+        return Err(ControlError::NonFinite {
+            input: "environment wrench",
+        });
     }
     Ok(())
 }

@@ -69,7 +69,10 @@ impl<const N: usize> ImpedanceFilter<N> {
     /// If `dt` is not finite and positive: a period is fixed at construction from a validated
     /// config, so a bad one is a programming error.
     pub fn new(dt: f64) -> Self {
-        assert!(dt.is_finite() && dt > 0.0, "impedance period must be positive, got {dt}");
+        assert!(
+            dt.is_finite() && dt > 0.0,
+            "impedance period must be positive, got {dt}"
+        );
         Self {
             dt,
             dx1: SVector::zeros(),
@@ -102,7 +105,9 @@ impl<const N: usize> ImpedanceFilter<N> {
         params: &ImpedanceParams<N>,
     ) -> Result<SVector<f64, N>, ControlError> {
         if e.iter().any(|x| !x.is_finite()) {
-            return Err(ControlError::NonFinite { input: "force error" });
+            return Err(ControlError::NonFinite {
+                input: "force error",
+            });
         }
         params.check()?;
         let t = self.dt;
@@ -113,13 +118,14 @@ impl<const N: usize> ImpedanceFilter<N> {
             let w1 = 4.0 * m + 2.0 * b * t + k * t2;
             let w2 = -8.0 * m + 2.0 * k * t2;
             let w3 = 4.0 * m - 2.0 * b * t + k * t2;
-            dx[i] = (t2 * (e[i] + 2.0 * self.e1[i] + self.e2[i])
-                - w2 * self.dx1[i]
-                - w3 * self.dx2[i])
-                / w1;
+            dx[i] =
+                (t2 * (e[i] + 2.0 * self.e1[i] + self.e2[i]) - w2 * self.dx1[i] - w3 * self.dx2[i])
+                    / w1;
         }
         if dx.iter().any(|x| !x.is_finite()) {
-            return Err(ControlError::NonFinite { input: "impedance output" });
+            return Err(ControlError::NonFinite {
+                input: "impedance output",
+            });
         }
         self.dx2 = self.dx1;
         self.dx1 = dx;

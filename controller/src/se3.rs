@@ -44,7 +44,10 @@ impl Wrench {
 
     /// True when every component is finite.
     pub fn is_finite(&self) -> bool {
-        self.force.iter().chain(self.torque.iter()).all(|x| x.is_finite())
+        self.force
+            .iter()
+            .chain(self.torque.iter())
+            .all(|x| x.is_finite())
     }
 }
 

@@ -327,9 +327,7 @@ impl Ur5e {
             }
         }
         match (best, first_violation) {
-            (Some((_, q)), _)
-                if all.singular > 0 && (q - current).amax() > BRANCH_JUMP =>
-            {
+            (Some((_, q)), _) if all.singular > 0 && (q - current).amax() > BRANCH_JUMP => {
                 Err(IkError::WristSingular {
                     sin_q5: all.min_sin_q5,
                 })

@@ -125,7 +125,9 @@ fn joint_limits_exclude_solutions_and_name_the_joint() {
     arm.limits.min[2] = 3.0;
     arm.limits.max[2] = 3.05;
     match arm.inverse_nearest(&pose, &q) {
-        Err(IkError::OutOfLimit { joint, min, max, .. }) => {
+        Err(IkError::OutOfLimit {
+            joint, min, max, ..
+        }) => {
             assert_eq!(joint, 2);
             assert_eq!((min, max), (3.0, 3.05));
         }
