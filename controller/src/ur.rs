@@ -190,9 +190,9 @@ impl Ur5e {
         let frames = self.frames(q);
         let tcp = (frames[6] * self.tool).translation.vector;
         let mut j = Matrix6::zeros();
-        for i in 0..6 {
-            let z = frames[i].rotation * Vector3::z();
-            let p = frames[i].translation.vector;
+        for (i, frame) in frames.iter().take(6).enumerate() {
+            let z = frame.rotation * Vector3::z();
+            let p = frame.translation.vector;
             let v = z.cross(&(tcp - p));
             j.fixed_view_mut::<3, 1>(0, i).copy_from(&v);
             j.fixed_view_mut::<3, 1>(3, i).copy_from(&z);
@@ -336,6 +336,39 @@ impl Ur5e {
             (None, Some(e)) => Err(e),
             (None, None) => unreachable!("inverse_all returns at least one solution"),
         }
+    }
+
+    /// Iterative inverse kinematics by damped least squares from `seed` (the generic method of
+    /// kinematics libraries such as KDL, for arms without a closed form): at most `max_iter`
+    /// Newton steps `Δq = Jᵀ (J Jᵀ + λ² I)⁻¹ e` until the pose error is below 1e-12. The closed
+    /// form is the one the controller uses; this is its baseline in `lac bench controller`.
+    pub fn inverse_iterative(
+        &self,
+        pose: &Isometry3<f64>,
+        seed: &Joints,
+        max_iter: usize,
+    ) -> Result<Joints, IkError> {
+        if !crate::se3::pose_is_finite(pose) {
+            return Err(IkError::NonFinite);
+        }
+        const LAMBDA2: f64 = 1e-6;
+        let mut q = *seed;
+        for _ in 0..max_iter {
+            let e = crate::se3::pose_error(pose, &self.forward(&q));
+            if e.norm_squared() < 1e-24 {
+                return Ok(q);
+            }
+            let j = self.jacobian(&q);
+            let jjt = j * j.transpose() + Matrix6::identity() * LAMBDA2;
+            let step = jjt.cholesky().map(|c| j.transpose() * c.solve(&e));
+            match step {
+                Some(dq) => q += dq,
+                None => break,
+            }
+        }
+        Err(IkError::Unreachable {
+            reason: "damped least squares did not converge",
+        })
     }
 
     /// `sol` with each joint moved by a multiple of 2π to the value nearest `current` inside the

@@ -41,12 +41,8 @@ fn a_balanced_hold_commands_the_measured_joints() {
     };
     for _ in 0..100 {
         let out = dl.step(&m).unwrap();
-        for arm in 0..2 {
-            assert!(
-                (out.q_target[arm] - q[arm]).amax() < 1e-9,
-                "{:?}",
-                out.q_target[arm] - q[arm]
-            );
+        for (target, measured) in out.q_target.iter().zip(&q) {
+            assert!((target - measured).amax() < 1e-9, "{:?}", target - measured);
         }
         assert!(out.object.residual_m < 1e-9);
         assert_eq!(out.outer_offset, Vector3::zeros());

@@ -55,6 +55,17 @@ proptest! {
     }
 
     #[test]
+    fn iterative_ik_agrees_with_the_closed_form(q in joints(), dq in prop::array::uniform6(-0.05f64..0.05)) {
+        let arm = Ur5e::default();
+        let target = q + Joints::from_row_slice(&dq);
+        prop_assume!(target[4].sin().abs() > 0.05);
+        let pose = arm.forward(&target);
+        let it = arm.inverse_iterative(&pose, &q, 50).unwrap();
+        let (dp, dr) = pose_distance(&arm.forward(&it), &pose);
+        prop_assert!(dp < 1e-9 && dr < 1e-9);
+    }
+
+    #[test]
     fn jacobian_matches_finite_differences(q in joints(), base in isometry(), tool in isometry()) {
         let arm = Ur5e::new(base, tool);
         let j = arm.jacobian(&q);

@@ -1,0 +1,136 @@
+//! `lac bench`: timed runs of a component beside a baseline measured in the same command.
+
+use std::process::ExitCode;
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use controller::double_loop::{DoubleLoop, Measured};
+use controller::grasp::GraspDecomposition;
+use controller::se3::Wrench;
+use nalgebra::{Isometry3, Vector3};
+
+use crate::cli::{BenchArgs, BenchTarget};
+use crate::{Pending, config_file, not_built, print};
+
+/// Runs the benchmark `args.target`.
+pub fn run(args: &BenchArgs, config: Option<&std::path::Path>) -> Result<ExitCode> {
+    let pending = || Pending { args: Vec::new() };
+    match args.target {
+        BenchTarget::Controller => controller(args, config),
+        BenchTarget::Env => not_built("bench env", "issue 3: simulation", pending()),
+        BenchTarget::Learner => not_built("bench learner", "issue 4: learner", pending()),
+        BenchTarget::Transport => not_built(
+            "bench transport",
+            "issue 5: distributed training",
+            pending(),
+        ),
+        BenchTarget::Bridge => not_built("bench bridge", "issue 8: robot bridge", pending()),
+    }
+}
+
+/// Percentile `p` (0-100) of sorted samples.
+fn percentile(sorted: &[f64], p: f64) -> f64 {
+    let i = ((p / 100.0) * (sorted.len() - 1) as f64).round() as usize;
+    sorted[i]
+}
+
+/// Times `f` once per sample and returns the sorted per-call times in microseconds.
+fn time_each(samples: usize, mut f: impl FnMut(usize)) -> Vec<f64> {
+    let mut t = Vec::with_capacity(samples);
+    for i in 0..samples {
+        let start = Instant::now();
+        f(i);
+        t.push(start.elapsed().as_secs_f64() * 1e6);
+    }
+    t.sort_by(f64::total_cmp);
+    t
+}
+
+/// `lac bench controller`: the double-loop step for both arms in closed loop (the joint targets
+/// fed back as the next measurement, the object chasing a target circling 3 cm around the task's
+/// centre under an environment force), and the closed-form IK it uses against damped least
+/// squares, the generic baseline, on the same poses warm-started from the previous joints.
+fn controller(args: &BenchArgs, config: Option<&std::path::Path>) -> Result<ExitCode> {
+    let path = config_file::locate(config)?;
+    let cfg = lac_wire::config::load(&path)?;
+    let layout = lac_wire::setup::layout(&cfg);
+    let params = lac_wire::setup::double_loop_params(&cfg);
+    let c = cfg.task.target_center;
+    let object = Isometry3::translation(c[0], c[1], c[2]);
+    // The target circles 3 cm around the centre every 4 s, so the arms never settle.
+    let target = |k: usize| {
+        let phase = std::f64::consts::TAU * k as f64 / 80.0;
+        Isometry3::translation(c[0] + 0.03 * phase.cos(), c[1] + 0.03 * phase.sin(), c[2])
+    };
+    let mut q = layout
+        .joints_for(&object)
+        .context("the layout cannot hold the peg at task.target_center")?;
+    let mut dl = DoubleLoop::new(layout.chain(), params, &object);
+    let grasp = GraspDecomposition::at_pose(&object, &dl.chain().grasp);
+    let hold = grasp.shared(&Wrench::new(
+        -params.object.gravity * params.object.mass,
+        Vector3::zeros(),
+    ));
+    let action = vec![0.3; params.actions.dim()];
+    let steps = args.steps.max(100);
+    let mut poses = Vec::with_capacity(steps);
+    let mut seeds = Vec::with_capacity(steps);
+    let step_us = time_each(steps, |i| {
+        if i % params.substeps == 0 {
+            let pose = dl.chain().object_from_joints(&q).pose;
+            dl.set_action(&target(i / params.substeps), &pose, &action)
+                .expect("valid action");
+        }
+        let m = Measured {
+            q,
+            wrist: hold,
+            env: Wrench::new(Vector3::new(1.0, -0.5, 2.0), Vector3::zeros()),
+        };
+        let out = dl.step(&m).expect("the bench stays reachable");
+        seeds.push(q[0]);
+        poses.push(out.ee_commanded[0]);
+        q = out.q_target;
+    });
+    let arm = dl.chain().arms[0];
+    let closed_us = time_each(steps, |i| {
+        std::hint::black_box(
+            arm.inverse_nearest(&poses[i], &seeds[i])
+                .expect("reachable"),
+        );
+    });
+    let iterative_us = time_each(steps, |i| {
+        std::hint::black_box(
+            arm.inverse_iterative(&poses[i], &seeds[i], 100)
+                .expect("converges from the previous joints"),
+        );
+    });
+    let step_p50 = percentile(&step_us, 50.0);
+    let step_p99 = percentile(&step_us, 99.0);
+    let closed = percentile(&closed_us, 50.0);
+    let iterative = percentile(&iterative_us, 50.0);
+    let period_us = params.dt * 1e6;
+    let report = serde_json::json!({
+        "target": "controller",
+        "steps": steps,
+        "double_loop_step_us_p50": step_p50,
+        "double_loop_step_us_p99": step_p99,
+        "period_us": period_us,
+        "period_fraction_p99": step_p99 / period_us,
+        "ik_closed_form_us_p50": closed,
+        "ik_iterative_us_p50": iterative,
+        "ik_speedup_vs_iterative": iterative / closed,
+    });
+    if args.json {
+        print(format_args!("{report}"))?;
+    } else {
+        print(format_args!(
+            "double-loop step, both arms, IK included: p50 {step_p50:.2} µs, p99 {step_p99:.2} µs \
+             ({:.2} % of the {period_us:.0} µs period at p99)\n\
+             one arm's IK: closed form {closed:.2} µs, damped least squares {iterative:.2} µs \
+             (closed form {:.1}x faster)",
+            100.0 * step_p99 / period_us,
+            iterative / closed
+        ))?;
+    }
+    Ok(ExitCode::SUCCESS)
+}

@@ -1,0 +1,100 @@
+//! The command line: clap definitions of `lac`'s global options and subcommands.
+
+use std::path::PathBuf;
+
+use clap::{ArgAction, Args, Parser, Subcommand};
+
+/// LAC: learning-based adaptive compliance for a dual-arm UR5e peg-in-hole task.
+#[derive(Parser, Debug)]
+#[command(name = "lac", version)]
+pub struct Cli {
+    /// Config file [default: configs/lac.toml in the current directory, else in the nearest
+    /// directory above the `lac` executable that has one]
+    #[arg(long, global = true, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+
+    /// Log more: -v info, -vv debug, -vvv trace (default warn; RUST_LOG adds per-target filters)
+    #[arg(short, long, global = true, action = ArgAction::Count)]
+    pub verbose: u8,
+
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// The subcommands.
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Train a policy: learner and simulation actors together (not built yet)
+    Train(Pending),
+    /// Run the learner process (not built yet)
+    Learner(Pending),
+    /// Run one simulation actor process (not built yet)
+    Actor(Pending),
+    /// Serve the live dashboard (not built yet)
+    Dashboard(Pending),
+    /// Evaluate a policy in simulation (not built yet)
+    Eval(Pending),
+    /// Write a report of a run (not built yet)
+    Report(Pending),
+    /// Replay a recorded episode (not built yet)
+    Replay(Pending),
+    /// Measure a component's speed against a baseline run in the same command
+    Bench(BenchArgs),
+    /// Bridge a policy to the real UR5e arms (not built yet)
+    Bridge(Pending),
+    /// Run a simulated UR controller for the bridge (not built yet)
+    UrSim(Pending),
+    /// Generate keys for the bridge (not built yet)
+    Keygen(Pending),
+    /// Check or show the config
+    #[command(subcommand)]
+    Config(ConfigCommand),
+}
+
+/// `lac config ...`.
+#[derive(Subcommand, Debug)]
+pub enum ConfigCommand {
+    /// Load and validate the config, then print `ok: <path>`
+    Check,
+    /// Load and validate the config, then print it
+    Show,
+}
+
+/// The arguments of a subcommand that is not built yet: any, so that its future options get the
+/// "not built yet" answer rather than a usage error.
+#[derive(Args, Debug)]
+pub struct Pending {
+    /// Arguments for the subcommand to come.
+    #[arg(trailing_var_arg = true, allow_hyphen_values = true, hide = true)]
+    pub args: Vec<String>,
+}
+
+/// `lac bench <target>`.
+#[derive(Args, Debug)]
+pub struct BenchArgs {
+    /// What to measure.
+    #[arg(value_enum)]
+    pub target: BenchTarget,
+    /// Print one JSON object on stdout instead of a table.
+    #[arg(long)]
+    pub json: bool,
+    /// Control steps to time (controller).
+    #[arg(long, default_value_t = 20_000)]
+    pub steps: usize,
+}
+
+/// The benchmark targets.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum BenchTarget {
+    /// One double-loop step for both arms, closed-form IK against iterative IK.
+    Controller,
+    /// Environment steps per second (not built yet: issue 3).
+    Env,
+    /// Learner updates per second (not built yet: issue 4).
+    Learner,
+    /// Transport throughput and latency (not built yet: issue 5).
+    Transport,
+    /// The bridge's control-period jitter (not built yet: issue 8).
+    Bridge,
+}

@@ -1,0 +1,76 @@
+//! The `lac` command: one thin binary over the LAC crates.
+//!
+//! `main` runs [`run`] and turns its outcome into an exit code: 0 on success, 1 on an error
+//! (printed as `error: ...`), 2 for a subcommand that is not built yet.
+
+mod bench;
+mod cli;
+mod config_file;
+mod logging;
+
+use std::io::Write;
+use std::process::ExitCode;
+
+use anyhow::{Context, Result};
+use clap::Parser;
+
+use cli::{Cli, Command, ConfigCommand, Pending};
+
+fn main() -> ExitCode {
+    match run() {
+        Ok(code) => code,
+        Err(err) => {
+            eprintln!("error: {err:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// Parses the command line, sets up logging and runs the subcommand.
+fn run() -> Result<ExitCode> {
+    let cli = Cli::parse();
+    logging::init(cli.verbose);
+    match cli.command {
+        Command::Config(command) => config(command, cli.config.as_deref()),
+        // Where each subcommand still to come will be built. An issue that builds one replaces
+        // its arm here with the real call.
+        Command::Train(p) => not_built("train", "issues 4 and 5: learner, distributed training", p),
+        Command::Learner(p) => not_built("learner", "issue 5: distributed training", p),
+        Command::Actor(p) => not_built("actor", "issue 5: distributed training", p),
+        Command::Dashboard(p) => not_built("dashboard", "issue 7: dashboard", p),
+        Command::Eval(p) => not_built("eval", "issue 3: simulation", p),
+        Command::Report(p) => not_built("report", "issue 6: recordings and reports", p),
+        Command::Replay(p) => not_built("replay", "issue 6: recordings and reports", p),
+        Command::Bench(args) => bench::run(&args, cli.config.as_deref()),
+        Command::Bridge(p) => not_built("bridge", "issue 8: robot bridge", p),
+        Command::UrSim(p) => not_built("ur-sim", "issue 8: robot bridge", p),
+        Command::Keygen(p) => not_built("keygen", "issue 8: robot bridge", p),
+    }
+}
+
+/// `lac config check` and `lac config show`.
+fn config(command: ConfigCommand, explicit: Option<&std::path::Path>) -> Result<ExitCode> {
+    let path = config_file::locate(explicit)?;
+    tracing::info!(path = %path.display(), "loading config");
+    let config = lac_wire::config::load(&path)?;
+    match command {
+        ConfigCommand::Check => print(format_args!("ok: {}", path.display()))?,
+        ConfigCommand::Show => print(format_args!("{config:#?}"))?,
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Prints one line on stdout; a reader that went away (`lac config show | head`) is no error.
+pub(crate) fn print(line: std::fmt::Arguments<'_>) -> Result<()> {
+    match writeln!(std::io::stdout().lock(), "{line}") {
+        Err(err) if err.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),
+        written => written.context("cannot write to stdout"),
+    }
+}
+
+/// Says on one line that `lac <name>` is not built yet and where it will be, and exits with 2.
+pub(crate) fn not_built(name: &str, plan: &str, pending: Pending) -> Result<ExitCode> {
+    tracing::debug!(args = ?pending.args, "arguments given to `lac {name}`, unused");
+    eprintln!("error: `lac {name}` is not built yet ({plan})");
+    Ok(ExitCode::from(2))
+}

@@ -1,0 +1,213 @@
+//! End-to-end tests of the `lac` binary: help, `config check`, and the not-built subcommands.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+/// Each subcommand not built yet and the one line it prints.
+const NOT_BUILT: [(&str, &str); 14] = [
+    ("train", "issues 4 and 5: learner, distributed training"),
+    ("learner", "issue 5: distributed training"),
+    ("actor", "issue 5: distributed training"),
+    ("dashboard", "issue 7: dashboard"),
+    ("eval", "issue 3: simulation"),
+    ("report", "issue 6: recordings and reports"),
+    ("replay", "issue 6: recordings and reports"),
+    ("bench env", "issue 3: simulation"),
+    ("bench learner", "issue 4: learner"),
+    ("bench transport", "issue 5: distributed training"),
+    ("bench bridge", "issue 8: robot bridge"),
+    ("bridge", "issue 8: robot bridge"),
+    ("ur-sim", "issue 8: robot bridge"),
+    ("keygen", "issue 8: robot bridge"),
+];
+
+fn workspace_root() -> &'static Path {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("the lac crate sits in the workspace")
+}
+
+/// Runs `lac` with `args` in `dir`.
+fn lac_in(dir: &Path, args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_lac"))
+        .args(args)
+        .current_dir(dir)
+        .env_remove("RUST_LOG")
+        .output()
+        .expect("lac runs")
+}
+
+/// Runs `lac` with `args` from the workspace root.
+fn lac(args: &[&str]) -> Output {
+    lac_in(workspace_root(), args)
+}
+
+fn stdout(output: &Output) -> String {
+    String::from_utf8_lossy(&output.stdout).into_owned()
+}
+
+fn stderr(output: &Output) -> String {
+    String::from_utf8_lossy(&output.stderr).into_owned()
+}
+
+/// A fresh directory under the system temp dir, removed when dropped.
+struct Scratch(PathBuf);
+
+impl Scratch {
+    fn new(label: &str) -> Self {
+        static NEXT: AtomicUsize = AtomicUsize::new(0);
+        let n = NEXT.fetch_add(1, Ordering::Relaxed);
+        let dir = std::env::temp_dir().join(format!("lac-cli-{}-{n}-{label}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("temp dir can be made");
+        Self(dir)
+    }
+
+    /// Writes the shipped config with its one line starting `old` replaced by `new`.
+    fn edited_config(&self, old: &str, new: &str) -> PathBuf {
+        let shipped = std::fs::read_to_string(workspace_root().join("configs/lac.toml"))
+            .expect("shipped config is readable");
+        assert_eq!(
+            shipped.lines().filter(|line| line.starts_with(old)).count(),
+            1,
+            "expected one line starting with {old:?}"
+        );
+        let edited: Vec<&str> = shipped
+            .lines()
+            .map(|line| if line.starts_with(old) { new } else { line })
+            .collect();
+        let path = self.0.join("lac.toml");
+        std::fs::write(&path, edited.join("\n")).expect("temp config can be written");
+        path
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+#[test]
+fn help_lists_every_subcommand() {
+    let output = lac(&["--help"]);
+    assert!(output.status.success(), "{}", stderr(&output));
+    let help = stdout(&output);
+    let top_level = NOT_BUILT
+        .iter()
+        .map(|(name, _)| name.split(' ').next().unwrap_or(name));
+    for name in top_level.chain(["config"]) {
+        assert!(
+            help.lines()
+                .any(|line| line.trim_start().starts_with(&format!("{name} "))),
+            "`lac --help` does not list `{name}`:\n{help}"
+        );
+    }
+}
+
+#[test]
+fn config_check_accepts_the_shipped_config() {
+    let output = lac(&["config", "check", "--config", "configs/lac.toml"]);
+    assert!(output.status.success(), "{}", stderr(&output));
+    assert_eq!(stdout(&output), "ok: configs/lac.toml\n");
+}
+
+#[test]
+fn config_check_finds_the_workspace_config_from_elsewhere() {
+    let elsewhere = Scratch::new("elsewhere");
+    let output = lac_in(&elsewhere.0, &["config", "check"]);
+    assert!(output.status.success(), "{}", stderr(&output));
+    let expected = workspace_root().join("configs/lac.toml");
+    assert_eq!(stdout(&output), format!("ok: {}\n", expected.display()));
+}
+
+#[test]
+fn config_check_names_a_misspelt_key() {
+    let scratch = Scratch::new("misspelt");
+    let path = scratch.edited_config("outer_mass =", "outr_mass = [1.0, 1.0, 1.0]");
+    let output = lac(&[
+        "config",
+        "check",
+        "--config",
+        path.to_str().expect("utf-8 path"),
+    ]);
+    assert_eq!(output.status.code(), Some(1));
+    let expected = format!(
+        "error: {}: unknown key `controller.outr_mass`\n",
+        path.display()
+    );
+    assert_eq!(stderr(&output), expected);
+}
+
+#[test]
+fn config_check_names_an_out_of_range_key_and_its_range() {
+    let scratch = Scratch::new("gamma");
+    let path = scratch.edited_config("gamma =", "gamma = 1.5");
+    let output = lac(&[
+        "config",
+        "check",
+        "--config",
+        path.to_str().expect("utf-8 path"),
+    ]);
+    assert_eq!(output.status.code(), Some(1));
+    let expected = format!(
+        "error: {}: `sac.gamma` = 1.5 is out of range: allowed (0, 1)\n",
+        path.display()
+    );
+    assert_eq!(stderr(&output), expected);
+}
+
+#[test]
+fn config_check_names_a_missing_file() {
+    let output = lac(&["config", "check", "--config", "configs/missing.toml"]);
+    assert_eq!(output.status.code(), Some(1));
+    let err = stderr(&output);
+    assert!(
+        err.starts_with("error: cannot read config configs/missing.toml: "),
+        "{err}"
+    );
+}
+
+#[test]
+fn not_built_subcommands_exit_2_with_one_line() {
+    for (name, plan) in NOT_BUILT {
+        let output = lac(&name.split(' ').collect::<Vec<_>>());
+        assert_eq!(output.status.code(), Some(2), "lac {name}");
+        assert_eq!(
+            stderr(&output),
+            format!("error: `lac {name}` is not built yet ({plan})\n")
+        );
+        assert_eq!(stdout(&output), "", "lac {name}");
+    }
+}
+
+#[test]
+fn not_built_subcommands_take_any_arguments() {
+    let output = lac(&["eval", "--policy", "scripted", "-x", "3"]);
+    assert_eq!(output.status.code(), Some(2));
+    assert_eq!(
+        stderr(&output),
+        "error: `lac eval` is not built yet (issue 3: simulation)\n"
+    );
+}
+
+#[test]
+fn bench_controller_prints_one_json_object_with_its_baseline() {
+    let output = lac(&["bench", "controller", "--json", "--steps", "500"]);
+    assert_eq!(output.status.code(), Some(0), "{}", stderr(&output));
+    let out = stdout(&output);
+    assert_eq!(out.lines().count(), 1, "{out}");
+    let report: serde_json::Value = serde_json::from_str(&out).expect("one JSON object");
+    for key in [
+        "double_loop_step_us_p50",
+        "double_loop_step_us_p99",
+        "ik_closed_form_us_p50",
+        "ik_iterative_us_p50",
+        "ik_speedup_vs_iterative",
+    ] {
+        let v = report[key]
+            .as_f64()
+            .unwrap_or_else(|| panic!("{key} missing: {out}"));
+        assert!(v.is_finite() && v > 0.0, "{key} = {v}");
+    }
+}

@@ -1,0 +1,1008 @@
+//! The LAC config: typed TOML sections, loaded with serde and validated once.
+//!
+//! [`load`] and [`from_str`] parse a file into a [`Config`] and run [`Config::validate`], so a
+//! `Config` they return is known good. Every key is required; keys the schema does not know are
+//! reported all at once with their full dotted paths. The shipped `configs/lac.toml` documents
+//! every key with its unit and paper reference.
+//!
+//! Adding a key is one field in its section struct plus one line in that section's `check_*`
+//! function: the checks destructure every section, so a field without a check does not compile.
+
+use std::collections::HashSet;
+use std::fmt::{self, Display};
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+
+/// Why a config could not be loaded.
+///
+/// Every variant names where the text came from (`origin`, a path or a caller-chosen label), and
+/// the ones about a single key name it with its dotted path, e.g. `sac.gamma` or
+/// `sim.materials[2].name`.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file could not be read.
+    #[error("cannot read config {}", path.display())]
+    Io {
+        /// The file that could not be read.
+        path: PathBuf,
+        /// What the operating system said.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The text is not valid TOML, or a value has the wrong type, or a key is missing.
+    #[error("{origin}: {message}")]
+    Parse {
+        /// Where the text came from.
+        origin: String,
+        /// The TOML parser's message, which names the line and key.
+        message: String,
+    },
+    /// Keys the schema does not know, e.g. misspellings.
+    #[error("{origin}: unknown {}", KeyList(keys))]
+    UnknownKeys {
+        /// Where the text came from.
+        origin: String,
+        /// Every unknown key, as a full dotted path.
+        keys: Vec<String>,
+    },
+    /// A value outside its allowed range.
+    #[error("{origin}: `{key}` = {value} is out of range: allowed {allowed}")]
+    OutOfRange {
+        /// Where the text came from.
+        origin: String,
+        /// The key, as a full dotted path.
+        key: String,
+        /// The value found.
+        value: String,
+        /// The allowed range in interval notation, e.g. `(0, 1]`.
+        allowed: String,
+    },
+    /// A value that breaks a rule other than a plain range, often one tying two keys together.
+    #[error("{origin}: `{key}` {reason}")]
+    Invalid {
+        /// Where the text came from.
+        origin: String,
+        /// The key, as a full dotted path.
+        key: String,
+        /// What is wrong with it.
+        reason: String,
+    },
+}
+
+/// Renders `key `a`` or `keys `a`, `b``.
+struct KeyList<'a>(&'a [String]);
+
+impl Display for KeyList<'_> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(if self.0.len() == 1 { "key " } else { "keys " })?;
+        for (i, key) in self.0.iter().enumerate() {
+            if i > 0 {
+                f.write_str(", ")?;
+            }
+            write!(f, "`{key}`")?;
+        }
+        Ok(())
+    }
+}
+
+/// Reads, parses and validates the config file at `path`; errors name the path.
+pub fn load(path: &Path) -> Result<Config, ConfigError> {
+    let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+        path: path.to_owned(),
+        source,
+    })?;
+    from_str(&text, &path.display().to_string())
+}
+
+/// Parses and validates config `text`; errors name `origin` (a path or any label).
+///
+/// Unknown keys are reported in preference to other parse errors, since a misspelt key usually
+/// also leaves a required key missing. All of them are reported when the rest of the text
+/// parses; otherwise those met before the first other error (sections are read in key order, and
+/// each section is read whole before its missing keys are noticed).
+pub fn from_str(text: &str, origin: &str) -> Result<Config, ConfigError> {
+    let parse_error = |err: toml::de::Error| ConfigError::Parse {
+        origin: origin.to_owned(),
+        message: err.to_string().trim_end().to_owned(),
+    };
+    let deserializer = toml::Deserializer::parse(text).map_err(parse_error)?;
+    let mut unknown = Vec::new();
+    let parsed = serde_ignored::deserialize(deserializer, |path| unknown.push(dotted(&path)));
+    if !unknown.is_empty() {
+        return Err(ConfigError::UnknownKeys {
+            origin: origin.to_owned(),
+            keys: unknown,
+        });
+    }
+    let config: Config = parsed.map_err(parse_error)?;
+    config.validate_as(origin)?;
+    Ok(config)
+}
+
+/// Renders a serde path as `a.b[2].c`.
+fn dotted(path: &serde_ignored::Path<'_>) -> String {
+    use serde_ignored::Path;
+    match path {
+        Path::Root => String::new(),
+        Path::Seq { parent, index } => format!("{}[{index}]", dotted(parent)),
+        Path::Map { parent, key } => match dotted(parent) {
+            parent if parent.is_empty() => key.clone(),
+            parent => format!("{parent}.{key}"),
+        },
+        Path::Some { parent }
+        | Path::NewtypeStruct { parent }
+        | Path::NewtypeVariant { parent } => dotted(parent),
+    }
+}
+
+/// The whole config: one field per TOML section.
+#[derive(Deserialize, Debug, Clone, PartialEq)]
+pub struct Config {
+    /// `[run]`: naming and seeding a run.
+    pub run: RunConfig,
+    /// `[task]`: the peg-in-hole task, its rates and its reward (paper IV.D, V.A).
+    pub task: TaskConfig,
+    /// `[controller]`: the double-loop impedance controller and the PD planner.
+    pub controller: ControllerConfig,
+    /// `[layout]`: where the two arms stand and how they hold the peg.
+    pub layout: LayoutConfig,
+    /// `[sim]`: the physics simulation and its test environments.
+    pub sim: SimConfig,
+    /// `[sac]`: the learner's hyperparameters (paper Table I).
+    pub sac: SacConfig,
+}
+
+/// `[run]`: naming and seeding a run.
+#[derive(Deserialize, Debug, Clone, PartialEq)]
+pub struct RunConfig {
+    /// Name of the run: 1-64 characters of `[a-z0-9_-]`.
+    pub name: String,
+    /// Seed for the run's random number generators.
+    pub seed: u64,
+}
+
+/// `[task]`: the dual-arm peg-in-hole task (paper IV.D, V.A).
+#[derive(Deserialize, Debug, Clone, PartialEq)]
+pub struct TaskConfig {
+    /// Rate of the high-level policy, Hz (paper IV.C: 20 Hz).
+    pub high_level_hz: u32,
+    /// Rate of the low-level impedance loop, Hz; an integer multiple of `high_level_hz`.
+    pub low_level_hz: u32,
+    /// High-level steps per episode (Table I: 200).
+    pub episode_steps: u32,
+    /// Centre of the box target positions are drawn from, m, world frame.
+    pub target_center: [f64; 3],
+    /// Size of that box along x, y, z, m (paper V.A: 0.1, 0.3, 0.12).
+    pub target_box: [f64; 3],
+    /// Range `[min, max]` of the random hole-centre error on the y-z plane, mm (paper V.B: 1 to 5).
+    pub hole_error_mm: [f64; 2],
+    /// Insertion depth that counts as success (the reward's d_s), m.
+    pub insertion_depth: f64,
+    /// Contact force above which a step is unsafe (F_max), N.
+    pub f_max: f64,
+    /// Weight of the contact-force term of the reward (paper: 0.05).
+    pub contact_weight: f64,
+    /// Reward on success (paper: 100).
+    pub success_bonus: f64,
+    /// Largest extra reward for finishing early, scaled by `1 - t/T` (paper: 100).
+    pub time_bonus: f64,
+    /// Reward for an unsafe step, which ends the episode (paper: -10).
+    pub unsafe_penalty: f64,
+    /// Largest closed-chain residual before the grasp counts as lost, m.
+    pub chain_residual_max: f64,
+    /// Largest internal force between the grippers before a step is unsafe, N.
+    pub internal_force_max: f64,
+    /// Length dividing the distance inside the reward's tanh, m (the paper's literal form: 1).
+    pub distance_scale: f64,
+    /// Force dividing |F_env| inside the reward's tanh, N (the paper's literal form: 1).
+    pub force_scale: f64,
+}
+
+/// What the outer impedance loop does: the paper's method and two of its baselines.
+#[derive(Deserialize, Debug, Clone, Copy, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum OuterImpedanceMode {
+    /// The policy sets damping and stiffness every high-level step (LAC).
+    Variable,
+    /// Damping and stiffness stay at `fixed_damping`, `fixed_stiffness` (LAC w/ fixed Imp).
+    Fixed,
+    /// No outer impedance: the object follows the plan (the SAC baseline).
+    Off,
+}
+
+/// `[layout]`: where the arms stand and how they hold the peg.
+#[derive(Deserialize, Debug, Clone, PartialEq)]
+pub struct LayoutConfig {
+    /// Distance between the two arms' bases along world x, m.
+    pub base_separation: f64,
+    /// Flange to tool centre point (the gripper), m.
+    pub tool_length: f64,
+    /// Height of the grasp points above the peg's centroid along its axis, m.
+    pub grasp_height: f64,
+}
+
+/// How a policy output maps onto an impedance range.
+#[derive(Deserialize, Debug, Clone, Copy, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum ImpedanceScale {
+    /// Evenly in the logarithm of the value.
+    Log,
+    /// Evenly in the value.
+    Linear,
+}
+
+/// `[controller]`: the double-loop impedance controller and the PD planner (paper III.B, IV.B).
+#[derive(Deserialize, Debug, Clone, PartialEq)]
+pub struct ControllerConfig {
+    /// What the outer impedance loop does.
+    pub outer_impedance: OuterImpedanceMode,
+    /// Desired inertia of the outer (object) impedance along x, y, z, kg.
+    pub outer_mass: [f64; 3],
+    /// Limits `[min, max]` of the outer damping the policy may set, N·s/m.
+    pub outer_damping_range: [f64; 2],
+    /// Limits `[min, max]` of the outer stiffness the policy may set, N/m.
+    pub outer_stiffness_range: [f64; 2],
+    /// How policy outputs map onto those ranges.
+    pub impedance_scale: ImpedanceScale,
+    /// Outer damping along x, y, z for the fixed-impedance baseline, N·s/m; inside its range.
+    pub fixed_damping: [f64; 3],
+    /// Outer stiffness along x, y, z for the fixed-impedance baseline, N/m; inside its range.
+    pub fixed_stiffness: [f64; 3],
+    /// Desired inertia of each arm's inner impedance: x, y, z in kg, then rotations in kg·m².
+    pub inner_mass: [f64; 6],
+    /// Inner damping: x, y, z in N·s/m, then rotations in N·m·s/rad.
+    pub inner_damping: [f64; 6],
+    /// Inner stiffness: x, y, z in N/m, then rotations in N·m/rad.
+    pub inner_stiffness: [f64; 6],
+    /// Largest object position change per high-level step, m.
+    pub max_step: f64,
+    /// Proportional gain of the PD position planner, per high-level step.
+    pub planner_kp: f64,
+    /// Derivative gain of the PD position planner, per high-level step.
+    pub planner_kd: f64,
+    /// Speed limit of the PD position planner, m/s.
+    pub planner_max_speed: f64,
+}
+
+/// `[sim]`: the physics simulation.
+#[derive(Deserialize, Debug, Clone, PartialEq)]
+pub struct SimConfig {
+    /// Physics time step, s; equals `1 / task.low_level_hz`.
+    pub dt: f64,
+    /// Solver iterations per physics step.
+    pub solver_iterations: u32,
+    /// Gravity along world z, m/s².
+    pub gravity: f64,
+    /// Mass of the peg, kg.
+    pub peg_mass: f64,
+    /// Radius of the peg, m.
+    pub peg_radius: f64,
+    /// Length of the peg, m.
+    pub peg_length: f64,
+    /// Diametral clearance between peg and hole, m.
+    pub hole_clearance: f64,
+    /// Depth of the hole, m.
+    pub hole_depth: f64,
+    /// Coulomb friction coefficient between peg and hole.
+    pub friction: f64,
+    /// Stiffness of the hole's mount in the default environment, N/m.
+    pub mount_stiffness: f64,
+    /// Damping of the hole's mount in the default environment, N·s/m.
+    pub mount_damping: f64,
+    /// Standard deviation of the noise on each measured force component, N.
+    pub force_noise_std: f64,
+    /// Constant bias on the measured force along x, y, z, N.
+    pub force_bias: [f64; 3],
+    /// Test environments (paper V.B, Tables II and III); at least one, names unique.
+    pub materials: Vec<Material>,
+}
+
+/// One test environment: how the hole is mounted (`[[sim.materials]]`).
+#[derive(Deserialize, Debug, Clone, PartialEq)]
+pub struct Material {
+    /// Name, unique among the materials: 1-64 characters of `[a-z0-9_-]`.
+    pub name: String,
+    /// Stiffness of the hole's mount, N/m.
+    pub mount_stiffness: f64,
+    /// Damping of the hole's mount, N·s/m.
+    pub mount_damping: f64,
+}
+
+/// The optimizer the learner uses.
+#[derive(Deserialize, Debug, Clone, Copy, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum Optimizer {
+    /// Adam (Table I).
+    Adam,
+}
+
+/// `[sac]`: Soft Actor-Critic with an LSTM force encoder (paper IV.C, Table I).
+#[derive(Deserialize, Debug, Clone, PartialEq)]
+pub struct SacConfig {
+    /// Hidden size of the LSTM over the force sequence (Table I: 16).
+    pub lstm_hidden: usize,
+    /// Size of the force feature vector after the LSTM (Table I: 3).
+    pub force_features: usize,
+    /// Hidden layer widths of the actor (Table I: 256, 256).
+    pub actor_hidden: Vec<usize>,
+    /// Hidden layer widths of each critic (Table I: 256, 256).
+    pub critic_hidden: Vec<usize>,
+    /// Actor learning rate (Table I: 1e-3).
+    pub actor_lr: f64,
+    /// Critic learning rate (Table I: 5e-4).
+    pub critic_lr: f64,
+    /// Learning rate of the entropy temperature.
+    pub alpha_lr: f64,
+    /// Optimizer (Table I: Adam).
+    pub optimizer: Optimizer,
+    /// Replay buffer capacity, transitions (Table I: 1e6).
+    pub replay_capacity: usize,
+    /// Discount γ (Table I: 0.995).
+    pub gamma: f64,
+    /// Polyak factor 1 - τ of the target networks (Table I: 0.995).
+    pub polyak: f64,
+    /// Minibatch size, transitions (Table I: 128).
+    pub batch_size: usize,
+    /// Environment steps of a training run (Table I: 1e6).
+    pub max_env_steps: u64,
+    /// Whether the entropy temperature is tuned automatically.
+    pub auto_entropy: bool,
+    /// Starting entropy temperature.
+    pub initial_alpha: f64,
+    /// Environment steps with random actions before learning starts.
+    pub warmup_steps: u64,
+}
+
+impl Config {
+    /// Checks every range and cross-field rule; errors name the origin `config`.
+    ///
+    /// [`load`] and [`from_str`] already call this (naming the file instead); call it again after
+    /// changing a config in code.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        self.validate_as("config")
+    }
+
+    fn validate_as(&self, origin: &str) -> Result<(), ConfigError> {
+        let section = |name: &str| Check {
+            origin,
+            section: name.to_owned(),
+        };
+        let Config {
+            run,
+            task,
+            controller,
+            layout,
+            sim,
+            sac,
+        } = self;
+        check_run(&section("run"), run)?;
+        check_task(&section("task"), task)?;
+        check_controller(&section("controller"), controller)?;
+        check_layout(&section("layout"), layout)?;
+        check_sim(&section("sim"), sim, task)?;
+        check_sac(&section("sac"), sac)
+    }
+}
+
+fn check_run(c: &Check<'_>, run: &RunConfig) -> Result<(), ConfigError> {
+    let RunConfig { name, seed: _ } = run;
+    c.name("name", name)
+}
+
+fn check_task(c: &Check<'_>, task: &TaskConfig) -> Result<(), ConfigError> {
+    let TaskConfig {
+        high_level_hz,
+        low_level_hz,
+        episode_steps,
+        target_center,
+        target_box,
+        hole_error_mm,
+        insertion_depth,
+        f_max,
+        contact_weight,
+        success_bonus,
+        time_bonus,
+        unsafe_penalty,
+        chain_residual_max,
+        internal_force_max,
+        distance_scale,
+        force_scale,
+    } = *task;
+    c.range("high_level_hz", high_level_hz, closed(1, 1000))?;
+    c.range("low_level_hz", low_level_hz, closed(1, 10_000))?;
+    c.rule("low_level_hz", low_level_hz % high_level_hz == 0, || {
+        format!(
+            "= {low_level_hz} is not an integer multiple of `task.high_level_hz` = {high_level_hz}"
+        )
+    })?;
+    c.range("episode_steps", episode_steps, closed(1, 100_000))?;
+    c.each("target_center", &target_center, closed(-2.0, 2.0))?;
+    c.each("target_box", &target_box, closed(0.0, 2.0))?;
+    c.ordered("hole_error_mm", hole_error_mm, closed(0.0, 20.0), false)?;
+    c.range("insertion_depth", insertion_depth, left_open(0.0, 0.2))?;
+    c.range("f_max", f_max, left_open(0.0, 1e4))?;
+    c.range("contact_weight", contact_weight, closed(0.0, 10.0))?;
+    c.range("success_bonus", success_bonus, closed(0.0, 1e4))?;
+    c.range("time_bonus", time_bonus, closed(0.0, 1e4))?;
+    c.range("unsafe_penalty", unsafe_penalty, closed(-1e4, 0.0))?;
+    c.range(
+        "chain_residual_max",
+        chain_residual_max,
+        left_open(0.0, 0.1),
+    )?;
+    c.range(
+        "internal_force_max",
+        internal_force_max,
+        left_open(0.0, 1e4),
+    )?;
+    c.range("distance_scale", distance_scale, left_open(0.0, 10.0))?;
+    c.range("force_scale", force_scale, left_open(0.0, 1e3))
+}
+
+fn check_layout(c: &Check<'_>, layout: &LayoutConfig) -> Result<(), ConfigError> {
+    let LayoutConfig {
+        base_separation,
+        tool_length,
+        grasp_height,
+    } = *layout;
+    c.range("base_separation", base_separation, left_open(0.2, 2.0))?;
+    c.range("tool_length", tool_length, closed(0.0, 0.5))?;
+    c.range("grasp_height", grasp_height, closed(-0.5, 0.5))
+}
+
+fn check_controller(c: &Check<'_>, controller: &ControllerConfig) -> Result<(), ConfigError> {
+    let ControllerConfig {
+        outer_impedance: _,
+        outer_mass,
+        outer_damping_range,
+        outer_stiffness_range,
+        impedance_scale: _,
+        fixed_damping,
+        fixed_stiffness,
+        inner_mass,
+        inner_damping,
+        inner_stiffness,
+        max_step,
+        planner_kp,
+        planner_kd,
+        planner_max_speed,
+    } = *controller;
+    let (mass, damping, stiffness) = (
+        left_open(0.0, 1e3),
+        left_open(0.0, 1e6),
+        left_open(0.0, 1e7),
+    );
+    c.each("outer_mass", &outer_mass, mass)?;
+    c.ordered("outer_damping_range", outer_damping_range, damping, true)?;
+    c.ordered(
+        "outer_stiffness_range",
+        outer_stiffness_range,
+        stiffness,
+        true,
+    )?;
+    c.inside(
+        "fixed_damping",
+        &fixed_damping,
+        "outer_damping_range",
+        outer_damping_range,
+    )?;
+    c.inside(
+        "fixed_stiffness",
+        &fixed_stiffness,
+        "outer_stiffness_range",
+        outer_stiffness_range,
+    )?;
+    c.each("inner_mass", &inner_mass, mass)?;
+    c.each("inner_damping", &inner_damping, damping)?;
+    c.each("inner_stiffness", &inner_stiffness, stiffness)?;
+    c.range("max_step", max_step, left_open(0.0, 0.05))?;
+    c.range("planner_kp", planner_kp, left_open(0.0, 1.0))?;
+    c.range("planner_kd", planner_kd, closed(0.0, 1.0))?;
+    c.range("planner_max_speed", planner_max_speed, left_open(0.0, 1.0))
+}
+
+fn check_sim(c: &Check<'_>, sim: &SimConfig, task: &TaskConfig) -> Result<(), ConfigError> {
+    let SimConfig {
+        dt,
+        solver_iterations,
+        gravity,
+        peg_mass,
+        peg_radius,
+        peg_length,
+        hole_clearance,
+        hole_depth,
+        friction,
+        mount_stiffness,
+        mount_damping,
+        force_noise_std,
+        force_bias,
+        ref materials,
+    } = *sim;
+    c.range("dt", dt, left_open(0.0, 0.01))?;
+    let period = 1.0 / f64::from(task.low_level_hz);
+    c.rule("dt", (dt - period).abs() <= 1e-9, || {
+        format!("= {dt} must equal 1 / `task.low_level_hz` = {period}")
+    })?;
+    c.range("solver_iterations", solver_iterations, closed(1, 64))?;
+    c.range("gravity", gravity, closed(-20.0, 0.0))?;
+    c.range("peg_mass", peg_mass, left_open(0.0, 5.0))?;
+    c.range("peg_radius", peg_radius, left_open(0.0, 0.2))?;
+    c.range("peg_length", peg_length, left_open(0.0, 2.0))?;
+    c.range("hole_clearance", hole_clearance, left_open(0.0, 0.02))?;
+    c.range("hole_depth", hole_depth, left_open(0.0, 0.5))?;
+    c.range("friction", friction, closed(0.0, 2.0))?;
+    let (mount_k, mount_b) = (left_open(0.0, 1e8), closed(0.0, 1e6));
+    c.range("mount_stiffness", mount_stiffness, mount_k)?;
+    c.range("mount_damping", mount_damping, mount_b)?;
+    c.range("force_noise_std", force_noise_std, closed(0.0, 100.0))?;
+    c.each("force_bias", &force_bias, closed(-100.0, 100.0))?;
+    c.rule("materials", !materials.is_empty(), || {
+        "must list at least one material".to_owned()
+    })?;
+    let mut names = HashSet::new();
+    for (i, material) in materials.iter().enumerate() {
+        let Material {
+            name,
+            mount_stiffness,
+            mount_damping,
+        } = material;
+        let c = c.within(&format!("materials[{i}]"));
+        c.name("name", name)?;
+        c.rule("name", names.insert(name.as_str()), || {
+            format!("= {name:?} is used by an earlier material: names must be unique")
+        })?;
+        c.range("mount_stiffness", *mount_stiffness, mount_k)?;
+        c.range("mount_damping", *mount_damping, mount_b)?;
+    }
+    Ok(())
+}
+
+fn check_sac(c: &Check<'_>, sac: &SacConfig) -> Result<(), ConfigError> {
+    let SacConfig {
+        lstm_hidden,
+        force_features,
+        ref actor_hidden,
+        ref critic_hidden,
+        actor_lr,
+        critic_lr,
+        alpha_lr,
+        optimizer: _,
+        replay_capacity,
+        gamma,
+        polyak,
+        batch_size,
+        max_env_steps,
+        auto_entropy: _,
+        initial_alpha,
+        warmup_steps,
+    } = *sac;
+    c.range("lstm_hidden", lstm_hidden, closed(1, 1024))?;
+    c.range("force_features", force_features, closed(1, 256))?;
+    c.layers("actor_hidden", actor_hidden)?;
+    c.layers("critic_hidden", critic_hidden)?;
+    c.range("actor_lr", actor_lr, open(0.0, 1.0))?;
+    c.range("critic_lr", critic_lr, open(0.0, 1.0))?;
+    c.range("alpha_lr", alpha_lr, open(0.0, 1.0))?;
+    c.range("replay_capacity", replay_capacity, closed(1, 100_000_000))?;
+    c.range("gamma", gamma, open(0.0, 1.0))?;
+    c.range("polyak", polyak, open(0.0, 1.0))?;
+    c.range("batch_size", batch_size, closed(1, 65_536))?;
+    c.range("max_env_steps", max_env_steps, closed(1, 10_000_000_000))?;
+    c.range("initial_alpha", initial_alpha, left_open(0.0, 10.0))?;
+    c.range("warmup_steps", warmup_steps, closed(0, 10_000_000))
+}
+
+/// An interval of allowed values; each end open or closed.
+#[derive(Clone, Copy)]
+struct Interval<T> {
+    lo: T,
+    hi: T,
+    lo_open: bool,
+    hi_open: bool,
+}
+
+/// `[lo, hi]`.
+fn closed<T>(lo: T, hi: T) -> Interval<T> {
+    Interval {
+        lo,
+        hi,
+        lo_open: false,
+        hi_open: false,
+    }
+}
+
+/// `(lo, hi)`.
+fn open<T>(lo: T, hi: T) -> Interval<T> {
+    Interval {
+        lo,
+        hi,
+        lo_open: true,
+        hi_open: true,
+    }
+}
+
+/// `(lo, hi]`.
+fn left_open<T>(lo: T, hi: T) -> Interval<T> {
+    Interval {
+        lo,
+        hi,
+        lo_open: true,
+        hi_open: false,
+    }
+}
+
+impl<T: PartialOrd> Interval<T> {
+    /// Whether `value` lies inside; NaN never does.
+    fn contains(&self, value: &T) -> bool {
+        let above = if self.lo_open {
+            *value > self.lo
+        } else {
+            *value >= self.lo
+        };
+        let below = if self.hi_open {
+            *value < self.hi
+        } else {
+            *value <= self.hi
+        };
+        above && below
+    }
+}
+
+impl<T: Display> Display for Interval<T> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let (open, close) = (
+            if self.lo_open { '(' } else { '[' },
+            if self.hi_open { ')' } else { ']' },
+        );
+        write!(f, "{open}{}, {}{close}", self.lo, self.hi)
+    }
+}
+
+/// The validation helpers for one section; each returns the error for the first key that fails.
+///
+/// Keys are given relative to the section (`gamma` in `sac`) and reported in full (`sac.gamma`).
+struct Check<'a> {
+    origin: &'a str,
+    section: String,
+}
+
+impl<'a> Check<'a> {
+    /// The helpers for a table nested in this section, e.g. `materials[2]` in `sim`.
+    fn within(&self, table: &str) -> Check<'a> {
+        Check {
+            origin: self.origin,
+            section: self.key(table),
+        }
+    }
+
+    /// The full dotted path of `key`.
+    fn key(&self, key: &str) -> String {
+        format!("{}.{key}", self.section)
+    }
+
+    /// `key` = `value` must lie in `allowed`.
+    fn range<T: PartialOrd + Display>(
+        &self,
+        key: &str,
+        value: T,
+        allowed: Interval<T>,
+    ) -> Result<(), ConfigError> {
+        if allowed.contains(&value) {
+            return Ok(());
+        }
+        Err(ConfigError::OutOfRange {
+            origin: self.origin.to_owned(),
+            key: self.key(key),
+            value: value.to_string(),
+            allowed: allowed.to_string(),
+        })
+    }
+
+    /// Every element `key[i]` must lie in `allowed`.
+    fn each<T: PartialOrd + Display + Copy>(
+        &self,
+        key: &str,
+        values: &[T],
+        allowed: Interval<T>,
+    ) -> Result<(), ConfigError> {
+        for (i, value) in values.iter().enumerate() {
+            self.range(&format!("{key}[{i}]"), *value, allowed)?;
+        }
+        Ok(())
+    }
+
+    /// `key` = `[min, max]`: both in `allowed`, and `min < max` if `strict`, else `min <= max`.
+    fn ordered(
+        &self,
+        key: &str,
+        [min, max]: [f64; 2],
+        allowed: Interval<f64>,
+        strict: bool,
+    ) -> Result<(), ConfigError> {
+        self.each(key, &[min, max], allowed)?;
+        let (ok, relation) = if strict {
+            (min < max, "<")
+        } else {
+            (min <= max, "<=")
+        };
+        self.rule(key, ok, || {
+            format!("= [{min}, {max}] must have min {relation} max")
+        })
+    }
+
+    /// Every element `key[i]` must lie inside the range `range_key` = `[min, max]`.
+    fn inside(
+        &self,
+        key: &str,
+        values: &[f64],
+        range_key: &str,
+        [min, max]: [f64; 2],
+    ) -> Result<(), ConfigError> {
+        for (i, value) in values.iter().enumerate() {
+            self.rule(
+                &format!("{key}[{i}]"),
+                closed(min, max).contains(value),
+                || {
+                    format!(
+                        "= {value} is outside `{}` = [{min}, {max}]",
+                        self.key(range_key)
+                    )
+                },
+            )?;
+        }
+        Ok(())
+    }
+
+    /// `key` lists hidden layer widths: at least one, each in `[1, 4096]`.
+    fn layers(&self, key: &str, widths: &[usize]) -> Result<(), ConfigError> {
+        self.rule(key, !widths.is_empty(), || {
+            "must list at least one layer width".to_owned()
+        })?;
+        self.each(key, widths, closed(1, 4096))
+    }
+
+    /// `key` = `value` must be a name: 1-64 characters of `[a-z0-9_-]`.
+    fn name(&self, key: &str, value: &str) -> Result<(), ConfigError> {
+        let allowed =
+            |b: u8| b.is_ascii_lowercase() || b.is_ascii_digit() || b == b'_' || b == b'-';
+        let ok = (1..=64).contains(&value.len()) && value.bytes().all(allowed);
+        self.rule(key, ok, || {
+            format!("= {value:?} must be 1-64 characters of [a-z0-9_-]")
+        })
+    }
+
+    /// `key` breaks a rule unless `ok`; `reason` says how.
+    fn rule(
+        &self,
+        key: &str,
+        ok: bool,
+        reason: impl FnOnce() -> String,
+    ) -> Result<(), ConfigError> {
+        if ok {
+            return Ok(());
+        }
+        Err(ConfigError::Invalid {
+            origin: self.origin.to_owned(),
+            key: self.key(key),
+            reason: reason(),
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const SHIPPED: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/lac.toml");
+
+    fn shipped_text() -> String {
+        std::fs::read_to_string(SHIPPED).expect("configs/lac.toml is readable")
+    }
+
+    /// The shipped config with the line starting `old` (after trimming) replaced by `new`.
+    fn edited(old: &str, new: &str) -> String {
+        let text = shipped_text();
+        let mut found = 0;
+        let lines: Vec<&str> = text
+            .lines()
+            .map(|line| {
+                if line.trim_start().starts_with(old) {
+                    found += 1;
+                    new
+                } else {
+                    line
+                }
+            })
+            .collect();
+        assert_eq!(found, 1, "expected one line starting with {old:?}");
+        lines.join("\n")
+    }
+
+    fn error_of(text: &str) -> String {
+        from_str(text, "lac.toml")
+            .expect_err("config should be rejected")
+            .to_string()
+    }
+
+    #[test]
+    fn shipped_config_loads_and_validates() {
+        let config = load(Path::new(SHIPPED)).expect("shipped config is valid");
+        config.validate().expect("and stays valid");
+        assert_eq!(config.task.high_level_hz, 20);
+        assert_eq!(config.sac.actor_hidden, vec![256, 256]);
+        assert_eq!(config.controller.impedance_scale, ImpedanceScale::Log);
+        let names: Vec<&str> = config
+            .sim
+            .materials
+            .iter()
+            .map(|m| m.name.as_str())
+            .collect();
+        assert_eq!(names, ["kl_bl", "kl_bs", "ks_bl", "ks_bs"]);
+    }
+
+    #[test]
+    fn unknown_nested_keys_are_all_reported_with_full_paths() {
+        let text = edited(
+            "outer_mass =",
+            "outer_mass = [1.0, 1.0, 1.0]\nouter_mas = 1.0",
+        ) + "\n[[sim.materials]]\nname = \"x\"\nmount_stiffness = 1.0\nmount_damping = 1.0\ncolour = 3\n";
+        let err = from_str(&text, "lac.toml").unwrap_err();
+        let ConfigError::UnknownKeys { keys, .. } = &err else {
+            panic!("expected UnknownKeys, got {err}");
+        };
+        assert_eq!(keys, &["controller.outer_mas", "sim.materials[4].colour"]);
+        assert_eq!(
+            err.to_string(),
+            "lac.toml: unknown keys `controller.outer_mas`, `sim.materials[4].colour`"
+        );
+    }
+
+    #[test]
+    fn misspelt_key_is_reported_before_the_key_it_leaves_missing() {
+        let text = edited("outer_mass =", "outr_mass = [1.0, 1.0, 1.0]");
+        assert_eq!(
+            error_of(&text),
+            "lac.toml: unknown key `controller.outr_mass`"
+        );
+    }
+
+    #[test]
+    fn type_errors_keep_the_toml_message() {
+        let err = error_of(&edited("gamma =", "gamma = \"high\""));
+        assert!(
+            err.starts_with("lac.toml: TOML parse error at line"),
+            "{err}"
+        );
+        assert!(err.contains("gamma"), "{err}");
+        assert!(err.contains("invalid type"), "{err}");
+    }
+
+    #[test]
+    fn missing_key_is_a_parse_error() {
+        let err = error_of(&edited("polyak =", ""));
+        assert!(err.contains("missing field `polyak`"), "{err}");
+    }
+
+    #[test]
+    fn range_errors_name_the_key_and_the_range() {
+        let cases = [
+            (
+                "gamma =",
+                "gamma = 1.5",
+                "`sac.gamma` = 1.5 is out of range: allowed (0, 1)",
+            ),
+            (
+                "high_level_hz =",
+                "high_level_hz = 0",
+                "`task.high_level_hz` = 0 is out of range: allowed [1, 1000]",
+            ),
+            (
+                "insertion_depth =",
+                "insertion_depth = 0.3",
+                "`task.insertion_depth` = 0.3 is out of range: allowed (0, 0.2]",
+            ),
+            (
+                "unsafe_penalty =",
+                "unsafe_penalty = 1.0",
+                "`task.unsafe_penalty` = 1 is out of range: allowed [-10000, 0]",
+            ),
+            (
+                "target_center =",
+                "target_center = [0.0, 3.0, 0.0]",
+                "`task.target_center[1]` = 3 is out of range: allowed [-2, 2]",
+            ),
+            (
+                "friction =",
+                "friction = nan",
+                "`sim.friction` = NaN is out of range: allowed [0, 2]",
+            ),
+            (
+                "actor_hidden =",
+                "actor_hidden = [256, 0]",
+                "`sac.actor_hidden[1]` = 0 is out of range: allowed [1, 4096]",
+            ),
+        ];
+        for (old, new, expected) in cases {
+            assert_eq!(error_of(&edited(old, new)), format!("lac.toml: {expected}"));
+        }
+    }
+
+    #[test]
+    fn cross_field_rules_name_the_key() {
+        let cases = [
+            (
+                "low_level_hz =",
+                "low_level_hz = 510",
+                "`task.low_level_hz` = 510 is not an integer multiple",
+            ),
+            (
+                "dt =",
+                "dt = 0.001",
+                "`sim.dt` = 0.001 must equal 1 / `task.low_level_hz` = 0.002",
+            ),
+            (
+                "fixed_damping =",
+                "fixed_damping = [400.0, 10.0, 400.0]",
+                "`controller.fixed_damping[1]` = 10 is outside `controller.outer_damping_range`",
+            ),
+            (
+                "fixed_stiffness =",
+                "fixed_stiffness = [1000.0, 1000.0, 6000.0]",
+                "`controller.fixed_stiffness[2]` = 6000 is outside",
+            ),
+            (
+                "outer_damping_range =",
+                "outer_damping_range = [500.0, 500.0]",
+                "`controller.outer_damping_range` = [500, 500] must have min < max",
+            ),
+            (
+                "hole_error_mm =",
+                "hole_error_mm = [5.0, 1.0]",
+                "`task.hole_error_mm` = [5, 1] must have min <= max",
+            ),
+            (
+                "name = \"ks_bs\"",
+                "name = \"kl_bl\"",
+                "`sim.materials[3].name` = \"kl_bl\" is used by an earlier material",
+            ),
+            (
+                "name = \"lac\"",
+                "name = \"LAC run\"",
+                "`run.name` = \"LAC run\" must be 1-64 characters",
+            ),
+            (
+                "critic_hidden =",
+                "critic_hidden = []",
+                "`sac.critic_hidden` must list at least one layer width",
+            ),
+        ];
+        for (old, new, expected) in cases {
+            let err = from_str(&edited(old, new), "lac.toml").unwrap_err();
+            assert!(matches!(err, ConfigError::Invalid { .. }), "{err}");
+            let err = err.to_string();
+            assert!(err.starts_with(&format!("lac.toml: {expected}")), "{err}");
+        }
+    }
+
+    #[test]
+    fn materials_must_not_be_empty() {
+        let text = shipped_text();
+        let start = text
+            .find("[[sim.materials]]")
+            .expect("shipped config has materials");
+        let end = text.find("[sac]").expect("shipped config has [sac]");
+        let without = format!("{}materials = []\n{}", &text[..start], &text[end..]);
+        assert_eq!(
+            error_of(&without),
+            "lac.toml: `sim.materials` must list at least one material"
+        );
+    }
+
+    #[test]
+    fn unreadable_file_names_the_path() {
+        let err = load(Path::new("/nonexistent/lac.toml")).unwrap_err();
+        assert!(matches!(err, ConfigError::Io { .. }));
+        assert_eq!(err.to_string(), "cannot read config /nonexistent/lac.toml");
+    }
+}
