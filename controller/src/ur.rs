@@ -340,7 +340,7 @@ impl Ur5e {
 
     /// Iterative inverse kinematics by damped least squares from `seed` (the generic method of
     /// kinematics libraries such as KDL, for arms without a closed form): at most `max_iter`
-    /// Newton steps `Δq = Jᵀ (J Jᵀ + λ² I)⁻¹ e` until the pose error is below 1e-12. The closed
+    /// Newton steps `Δq = Jᵀ (J Jᵀ + λ² I)⁻¹ e` until the pose error is below 1e-10. The closed
     /// form is the one the controller uses; this is its baseline in `lac bench controller`.
     pub fn inverse_iterative(
         &self,
@@ -355,7 +355,7 @@ impl Ur5e {
         let mut q = *seed;
         for _ in 0..max_iter {
             let e = crate::se3::pose_error(pose, &self.forward(&q));
-            if e.norm_squared() < 1e-24 {
+            if e.norm_squared() < 1e-20 {
                 return Ok(q);
             }
             let j = self.jacobian(&q);

@@ -12,7 +12,7 @@ fn angle_diff(a: f64, b: f64) -> f64 {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig::with_cases(512))]
+    #![proptest_config(ProptestConfig { cases: 512, max_global_rejects: 1 << 20, ..ProptestConfig::default() })]
 
     #[test]
     fn every_ik_solution_reproduces_the_pose(q in joints(), base in isometry(), tool in isometry()) {
@@ -42,14 +42,17 @@ proptest! {
         let arm = Ur5e::default();
         let q2 = q + Joints::from_row_slice(&dq);
         prop_assume!(q2[4].sin().abs() > 0.05);
-        // Near a shoulder or elbow singularity two branches meet and "nearest" is ambiguous.
-        let sols = arm.inverse_all(&arm.forward(&q)).unwrap();
-        let s = sols.as_slice();
-        let separation = (0..s.len())
-            .flat_map(|i| (i + 1..s.len()).map(move |j| (i, j)))
-            .map(|(i, j)| (0..6).map(|k| angle_diff(s[i][k], s[j][k])).fold(0.0, f64::max))
-            .fold(f64::INFINITY, f64::min);
-        prop_assume!(separation > 0.1);
+        // Near a shoulder or elbow singularity two branches meet and "nearest" is ambiguous:
+        // keep to motions whose start and end both have their branches well apart.
+        let separation = |q: &Joints| {
+            let sols = arm.inverse_all(&arm.forward(q)).unwrap();
+            let s = sols.as_slice();
+            (0..s.len())
+                .flat_map(|i| (i + 1..s.len()).map(move |j| (i, j)))
+                .map(|(i, j)| (0..6).map(|k| angle_diff(s[i][k], s[j][k])).fold(0.0, f64::max))
+                .fold(f64::INFINITY, f64::min)
+        };
+        prop_assume!(separation(&q) > 0.1 && separation(&q2) > 0.1);
         let back = arm.inverse_nearest(&arm.forward(&q2), &q).unwrap();
         prop_assert!((back - q2).amax() < 1e-7);
     }
@@ -58,7 +61,10 @@ proptest! {
     fn iterative_ik_agrees_with_the_closed_form(q in joints(), dq in prop::array::uniform6(-0.05f64..0.05)) {
         let arm = Ur5e::default();
         let target = q + Joints::from_row_slice(&dq);
-        prop_assume!(target[4].sin().abs() > 0.05);
+        // Damped least squares stalls near any singularity (wrist, shoulder, elbow): keep to
+        // configurations where the Jacobian is well conditioned along the whole motion.
+        let sigma_min = |q: &Joints| arm.jacobian(q).singular_values().min();
+        prop_assume!(sigma_min(&q) > 0.05 && sigma_min(&target) > 0.05);
         let pose = arm.forward(&target);
         let it = arm.inverse_iterative(&pose, &q, 50).unwrap();
         let (dp, dr) = pose_distance(&arm.forward(&it), &pose);
