@@ -5,12 +5,11 @@ use std::process::{Command, Output};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 /// Each subcommand not built yet and the one line it prints.
-const NOT_BUILT: [(&str, &str); 14] = [
+const NOT_BUILT: [(&str, &str); 13] = [
     ("train", "issues 4 and 5: learner, distributed training"),
     ("learner", "issue 5: distributed training"),
     ("actor", "issue 5: distributed training"),
     ("dashboard", "issue 7: dashboard"),
-    ("eval", "issue 3: simulation"),
     ("report", "issue 6: recordings and reports"),
     ("replay", "issue 6: recordings and reports"),
     ("bench env", "issue 3: simulation"),
@@ -183,11 +182,11 @@ fn not_built_subcommands_exit_2_with_one_line() {
 
 #[test]
 fn not_built_subcommands_take_any_arguments() {
-    let output = lac(&["eval", "--policy", "scripted", "-x", "3"]);
+    let output = lac(&["train", "--local", "-x", "3"]);
     assert_eq!(output.status.code(), Some(2));
     assert_eq!(
         stderr(&output),
-        "error: `lac eval` is not built yet (issue 3: simulation)\n"
+        "error: `lac train` is not built yet (issues 4 and 5: learner, distributed training)\n"
     );
 }
 
@@ -210,4 +209,28 @@ fn bench_controller_prints_one_json_object_with_its_baseline() {
             .unwrap_or_else(|| panic!("{key} missing: {out}"));
         assert!(v.is_finite() && v > 0.0, "{key} = {v}");
     }
+}
+
+#[test]
+fn eval_scripted_reports_its_episodes_as_one_json_object() {
+    let output = lac(&[
+        "eval",
+        "--policy",
+        "scripted",
+        "--scenario",
+        "nominal",
+        "--episodes",
+        "2",
+        "--json",
+    ]);
+    assert_eq!(output.status.code(), Some(0), "{}", stderr(&output));
+    let out = stdout(&output);
+    assert_eq!(out.lines().count(), 1, "{out}");
+    let report: serde_json::Value = serde_json::from_str(&out).expect("one JSON object");
+    assert_eq!(report["trials"], 2);
+    assert_eq!(report["scenario"], "nominal");
+    let successes = report["successes"].as_u64().expect("successes");
+    assert!(successes <= 2);
+    let force = report["max_force_mean"].as_f64().expect("max_force_mean");
+    assert!(force.is_finite() && force >= 0.0, "{force}");
 }

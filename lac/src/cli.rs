@@ -33,8 +33,8 @@ pub enum Command {
     Actor(Pending),
     /// Serve the live dashboard (not built yet)
     Dashboard(Pending),
-    /// Evaluate a policy in simulation (not built yet)
-    Eval(Pending),
+    /// Evaluate a policy in simulation on a fixed set of seeded episodes
+    Eval(EvalArgs),
     /// Write a report of a run (not built yet)
     Report(Pending),
     /// Replay a recorded episode (not built yet)
@@ -97,4 +97,65 @@ pub enum BenchTarget {
     Transport,
     /// The bridge's control-period jitter (not built yet: issue 8).
     Bridge,
+}
+
+/// `lac eval`.
+#[derive(Args, Debug)]
+pub struct EvalArgs {
+    /// The policy to run (trained checkpoints come with the learner, issue 4).
+    #[arg(long, value_enum)]
+    pub policy: EvalPolicy,
+    /// The test scenario (paper V.B).
+    #[arg(long, value_enum, default_value = "nominal")]
+    pub scenario: EvalScenario,
+    /// Episodes to run.
+    #[arg(long, default_value_t = 20)]
+    pub episodes: usize,
+    /// Seed of the first episode; episode i uses seed + i.
+    #[arg(long, default_value_t = 1_000_000)]
+    pub seed: u64,
+    /// Worker threads [default: all cores].
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Print one JSON object on stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// The policies `lac eval` can run.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum EvalPolicy {
+    /// The PD planner with fixed impedance and no learned action.
+    Scripted,
+}
+
+impl EvalPolicy {
+    /// The name in reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            EvalPolicy::Scripted => "scripted",
+        }
+    }
+}
+
+/// The scenarios of paper V.B.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum EvalScenario {
+    /// Random targets, the hole where the agent expects it, the default mount.
+    Nominal,
+    /// A 1-5 mm error of the hole's centre across its axis (paper test 1).
+    HoleError,
+    /// Each of the four material environments in turn (paper test 2, Tables II and III).
+    Materials,
+}
+
+impl EvalScenario {
+    /// The name in reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            EvalScenario::Nominal => "nominal",
+            EvalScenario::HoleError => "hole-error",
+            EvalScenario::Materials => "materials",
+        }
+    }
 }

@@ -6,6 +6,7 @@
 mod bench;
 mod cli;
 mod config_file;
+mod eval;
 mod logging;
 
 use std::io::Write;
@@ -38,7 +39,7 @@ fn run() -> Result<ExitCode> {
         Command::Learner(p) => not_built("learner", "issue 5: distributed training", p),
         Command::Actor(p) => not_built("actor", "issue 5: distributed training", p),
         Command::Dashboard(p) => not_built("dashboard", "issue 7: dashboard", p),
-        Command::Eval(p) => not_built("eval", "issue 3: simulation", p),
+        Command::Eval(args) => eval::run(&args, cli.config.as_deref()),
         Command::Report(p) => not_built("report", "issue 6: recordings and reports", p),
         Command::Replay(p) => not_built("replay", "issue 6: recordings and reports", p),
         Command::Bench(args) => bench::run(&args, cli.config.as_deref()),

@@ -270,8 +270,9 @@ pub struct ControllerConfig {
 pub struct SimConfig {
     /// Physics time step, s; equals `1 / task.low_level_hz`.
     pub dt: f64,
-    /// Solver iterations per physics step.
-    pub solver_iterations: u32,
+    /// Rapier steps of `dt / substeps` per physics step, each with one solver iteration and
+    /// fresh contacts; the sensors average over them.
+    pub substeps: u32,
     /// Gravity along world z, m/s².
     pub gravity: f64,
     /// Mass of the peg, kg.
@@ -505,7 +506,7 @@ fn check_controller(c: &Check<'_>, controller: &ControllerConfig) -> Result<(), 
 fn check_sim(c: &Check<'_>, sim: &SimConfig, task: &TaskConfig) -> Result<(), ConfigError> {
     let SimConfig {
         dt,
-        solver_iterations,
+        substeps,
         gravity,
         peg_mass,
         peg_radius,
@@ -524,7 +525,7 @@ fn check_sim(c: &Check<'_>, sim: &SimConfig, task: &TaskConfig) -> Result<(), Co
     c.rule("dt", (dt - period).abs() <= 1e-9, || {
         format!("= {dt} must equal 1 / `task.low_level_hz` = {period}")
     })?;
-    c.range("solver_iterations", solver_iterations, closed(1, 64))?;
+    c.range("substeps", substeps, closed(1, 64))?;
     c.range("gravity", gravity, closed(-20.0, 0.0))?;
     c.range("peg_mass", peg_mass, left_open(0.0, 5.0))?;
     c.range("peg_radius", peg_radius, left_open(0.0, 0.2))?;

@@ -1,0 +1,452 @@
+//! The peg-in-hole task as a [`controller::task::Env`]: episodes on the rapier [`Scene`], driven
+//! by the double-loop controller at 500 Hz under a 20 Hz policy.
+//!
+//! # An episode
+//! [`PegInHoleEnv::reset`] draws, from its seed alone, the target (the peg's centroid when fully
+//! inserted, uniform in `task.target_box` around `task.target_center`), the hole's mount (one of
+//! the scenario's) and, in the hole-error scenario, an error of the hole's centre across its axis
+//! (uniform in direction, its size uniform in `task.hole_error_mm`). It then builds a fresh scene:
+//! the bore's bottom where the fully inserted tip would be, the peg at a fixed start above every
+//! possible mouth, and lets it settle. A reset rebuilds the whole world rather than rewinding
+//! one, so no solver cache or contact history can carry over: the same seed gives bitwise the
+//! same episode whatever ran before.
+//!
+//! [`PegInHoleEnv::step`] sets the action ([`DoubleLoop::set_action`]) with the planner's target,
+//! then runs 25 low-level steps of: measure the sensors, [`DoubleLoop::step`], set the joint
+//! targets, one physics step. The planner's target is staged, as a person would insert: the
+//! approach pose above the (nominal) hole until the peg is within
+//! [`EnvParams::align_tolerance`] of the hole's axis, then the fully inserted goal. The agent
+//! knows only the nominal hole; in the hole-error scenario it must find the real one by touch.
+//!
+//! # Observation
+//! The motion state, [`MOTION_DIM`] entries, all from the arms' measured joints and sensors:
+//!
+//! | entries | what |
+//! | --- | --- |
+//! | 0-5, 6-11 | each tool centre point: position (m), rotation vector from its nominal grasp orientation (rad) |
+//! | 12-17, 18-23 | each tool centre point's twist `J(q) q̇`: linear (m/s), angular (rad/s) |
+//! | 24-29 | the peg's pose from both arms' kinematics: position, rotation vector from upright |
+//! | 30-32 | the fully inserted goal's position minus the peg's (m) |
+//! | 33-35 | the environment's force on the peg, `F_env` (N) |
+//! | 36 | the insertion depth (m) |
+//!
+//! The force history is `F_env` at each of the step's 25 low-level samples, oldest first, 3
+//! channels (the reset observation repeats the settled reading).
+//!
+//! # Reward and termination
+//! [`controller::task::reward`] with the distance from the peg to the goal and `|F_env|` at the
+//! end of the step. A step ends the episode, in this order of precedence: unsafe (`|F_env|` above
+//! `task.f_max`, the arms' two estimates of the peg more than `task.chain_residual_max` apart, or
+//! an internal force above `task.internal_force_max`), checked at every low-level sample, which
+//! stops the step there; success (depth at least `task.insertion_depth`); the time limit
+//! (`task.episode_steps`, truncation).
+
+use crate::error::EnvError;
+use crate::params::{MountParams, SceneParams};
+use crate::sim::Scene;
+use controller::double_loop::{DoubleLoop, DoubleLoopParams, Measured};
+use controller::grasp::GraspDecomposition;
+use controller::task::{Env, Observation, Outcome, RewardParams, Spaces, StepInfo, reward};
+use lac_wire::config::Config;
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use rand::rngs::StdRng;
+use rand::{Rng, RngExt, SeedableRng};
+
+/// Entries of the motion state (see the module docs for the layout).
+pub const MOTION_DIM: usize = 37;
+
+/// Force channels per low-level sample: `F_env` along x, y, z.
+pub const FORCE_CHANNELS: usize = 3;
+
+/// Which hole an episode draws.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MountChoice {
+    /// The default environment: `sim.mount_stiffness`, `sim.mount_damping`.
+    Default,
+    /// One of `sim.materials`, by index.
+    Material(usize),
+    /// Any of `sim.materials`, drawn per episode.
+    AnyMaterial,
+}
+
+/// The test scenario: paper V.B's hole-position error and material environments.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Scenario {
+    /// Move the hole's centre by a random error across its axis (`task.hole_error_mm`).
+    pub hole_error: bool,
+    /// Which mount the hole gets.
+    pub mount: MountChoice,
+}
+
+impl Scenario {
+    /// The training scenario: the default mount, no hole error.
+    pub const NOMINAL: Scenario = Scenario {
+        hole_error: false,
+        mount: MountChoice::Default,
+    };
+}
+
+/// Everything fixed about the environment.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EnvParams {
+    /// The scene (its mount is replaced by the episode's draw).
+    pub scene: SceneParams,
+    /// The double loop.
+    pub control: DoubleLoopParams,
+    /// The reward's constants.
+    pub reward: RewardParams,
+    /// High-level steps before truncation.
+    pub episode_steps: usize,
+    /// Centre of the box targets are drawn from, m, world.
+    pub target_center: Vector3<f64>,
+    /// Size of that box, m.
+    pub target_box: Vector3<f64>,
+    /// Range `[min, max]` of the hole-centre error, m, or `None` for no error.
+    pub hole_error: Option<[f64; 2]>,
+    /// The mounts an episode draws from, uniformly.
+    pub mounts: Vec<MountParams>,
+    /// Depth that counts as success, m.
+    pub insertion_depth: f64,
+    /// `|F_env|` above which a step is unsafe, N.
+    pub f_max: f64,
+    /// Largest distance between the arms' two estimates of the peg, m.
+    pub chain_residual_max: f64,
+    /// Largest internal force between the grippers, N.
+    pub internal_force_max: f64,
+    /// Height of the peg's tip above the mouth at the approach pose, m (default 10 mm).
+    pub approach_clearance: f64,
+    /// Height of the tip at the start above the highest mouth the box allows, m (default 20 mm).
+    pub start_clearance: f64,
+    /// Distance from the hole's axis within which the planner turns from approach to insertion,
+    /// m (default 1 mm).
+    pub align_tolerance: f64,
+    /// Physics steps the scene rests after a reset before the first action (default 100).
+    pub settle_steps: usize,
+}
+
+impl EnvParams {
+    /// The environment the config describes, in `scenario`.
+    ///
+    /// # Panics
+    /// If `scenario` names a material index `sim.materials` does not have.
+    pub fn from_config(cfg: &Config, scenario: Scenario) -> Self {
+        let t = &cfg.task;
+        let scene = SceneParams::from_config(cfg);
+        let material = |i: usize| {
+            let m = &cfg.sim.materials[i];
+            MountParams::new(m.mount_stiffness, m.mount_damping)
+        };
+        let mounts = match scenario.mount {
+            MountChoice::Default => vec![scene.mount],
+            MountChoice::Material(i) => vec![material(i)],
+            MountChoice::AnyMaterial => (0..cfg.sim.materials.len()).map(material).collect(),
+        };
+        Self {
+            scene,
+            control: lac_wire::setup::double_loop_params(cfg),
+            reward: lac_wire::setup::reward_params(cfg),
+            episode_steps: t.episode_steps as usize,
+            target_center: Vector3::from(t.target_center),
+            target_box: Vector3::from(t.target_box),
+            hole_error: scenario
+                .hole_error
+                .then_some([1e-3 * t.hole_error_mm[0], 1e-3 * t.hole_error_mm[1]]),
+            mounts,
+            insertion_depth: t.insertion_depth,
+            f_max: t.f_max,
+            chain_residual_max: t.chain_residual_max,
+            internal_force_max: t.internal_force_max,
+            approach_clearance: 0.01,
+            start_clearance: 0.02,
+            align_tolerance: 0.001,
+            settle_steps: 100,
+        }
+    }
+
+    /// The peg's start pose: upright over the box's centre, its tip `start_clearance` above the
+    /// highest mouth a target can put.
+    pub fn start_pose(&self) -> Isometry3<f64> {
+        let c = &self.target_center;
+        let z = c.z + 0.5 * self.target_box.z + self.scene.hole.depth + self.start_clearance;
+        Isometry3::translation(c.x, c.y, z)
+    }
+}
+
+/// What one reset drew.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EpisodeSetup {
+    /// The peg's pose fully inserted in the nominal hole: the goal the agent knows.
+    pub goal: Isometry3<f64>,
+    /// The hole's mouth as built (the nominal mouth moved by the hole error).
+    pub hole: Isometry3<f64>,
+    /// The hole-centre error across its axis, m (zero without the error).
+    pub hole_error: Vector3<f64>,
+    /// The mount the hole got.
+    pub mount: MountParams,
+}
+
+/// A running episode.
+struct Episode {
+    scene: Scene,
+    control: DoubleLoop,
+    setup: EpisodeSetup,
+    /// The planner's target before the insertion: above the nominal mouth.
+    approach: Isometry3<f64>,
+    /// The planner has turned from the approach pose to the goal.
+    descending: bool,
+    /// High-level steps taken.
+    t: usize,
+    /// The last measurement.
+    measured: Measured,
+    /// The episode has ended (or a step failed): further steps are refused.
+    done: bool,
+}
+
+/// The dual-arm peg-in-hole environment on the rapier scene.
+pub struct PegInHoleEnv {
+    params: EnvParams,
+    episode: Option<Episode>,
+}
+
+impl PegInHoleEnv {
+    /// An environment with no episode yet: call [`Env::reset`] first.
+    pub fn new(params: EnvParams) -> Self {
+        Self {
+            params,
+            episode: None,
+        }
+    }
+
+    /// The fixed parameters.
+    pub fn params(&self) -> &EnvParams {
+        &self.params
+    }
+
+    /// The running (or just ended) episode's scene, for inspection.
+    pub fn scene(&self) -> Option<&Scene> {
+        self.episode.as_ref().map(|e| &e.scene)
+    }
+
+    /// What the last reset drew.
+    pub fn setup(&self) -> Option<&EpisodeSetup> {
+        self.episode.as_ref().map(|e| &e.setup)
+    }
+
+    /// Draws an episode's target, hole error and mount from `rng`.
+    fn draw(&self, rng: &mut StdRng) -> EpisodeSetup {
+        let p = &self.params;
+        let u = Vector3::from_fn(|_, _| rng.random::<f64>() - 0.5);
+        let target = p.target_center + p.target_box.component_mul(&u);
+        let hole_error = match p.hole_error {
+            Some([lo, hi]) => {
+                let angle = std::f64::consts::TAU * rng.random::<f64>();
+                let size = lo + (hi - lo) * rng.random::<f64>();
+                Vector3::new(size * angle.cos(), size * angle.sin(), 0.0)
+            }
+            None => Vector3::zeros(),
+        };
+        let mount = p.mounts[rng.random_range(0..p.mounts.len())];
+        let goal = Isometry3::translation(target.x, target.y, target.z);
+        // The fully inserted tip rests on the bottom: the mouth is a bore's depth above it.
+        let tip = target + p.scene.peg.tip();
+        let mouth = tip + Vector3::new(0.0, 0.0, p.scene.hole.depth) + hole_error;
+        EpisodeSetup {
+            goal,
+            hole: Isometry3::from_parts(Translation3::from(mouth), UnitQuaternion::identity()),
+            hole_error,
+            mount,
+        }
+    }
+}
+
+/// The observation of `episode` with force history `forces`.
+fn observe(episode: &Episode, forces: Vec<f64>) -> Observation {
+    let chain = episode.scene.chain();
+    let m = &episode.measured;
+    let qd = episode.scene.joint_velocities();
+    let mut motion = Vec::with_capacity(MOTION_DIM);
+    for arm in 0..2 {
+        let ee = chain.arms[arm].forward(&m.q[arm]);
+        let nominal = chain.grasp[arm].rotation;
+        motion.extend_from_slice(ee.translation.vector.as_slice());
+        motion.extend_from_slice((ee.rotation * nominal.inverse()).scaled_axis().as_slice());
+    }
+    for ((arm, q), qd) in chain.arms.iter().zip(&m.q).zip(&qd) {
+        motion.extend_from_slice((arm.jacobian(q) * qd).as_slice());
+    }
+    let object = chain.object_from_joints(&m.q).pose;
+    motion.extend_from_slice(object.translation.vector.as_slice());
+    motion.extend_from_slice(object.rotation.scaled_axis().as_slice());
+    let error = episode.setup.goal.translation.vector - object.translation.vector;
+    motion.extend_from_slice(error.as_slice());
+    motion.extend_from_slice(m.env.force.as_slice());
+    motion.push(episode.scene.depth());
+    debug_assert_eq!(motion.len(), MOTION_DIM);
+    Observation { motion, forces }
+}
+
+/// Why the last low-level sample is unsafe, if it is.
+fn safety(
+    p: &EnvParams,
+    episode: &Episode,
+    object: &Isometry3<f64>,
+    residual: f64,
+) -> Option<Outcome> {
+    let m = &episode.measured;
+    if m.env.force.norm() > p.f_max {
+        return Some(Outcome::ForceLimit);
+    }
+    let grasp = GraspDecomposition::at_pose(object, &episode.scene.chain().grasp);
+    let internal = grasp.internal(&m.wrist);
+    let squeeze = internal[0].force.norm().max(internal[1].force.norm());
+    (residual > p.chain_residual_max || squeeze > p.internal_force_max)
+        .then_some(Outcome::ChainViolated)
+}
+
+impl Env for PegInHoleEnv {
+    type Error = EnvError;
+
+    fn spaces(&self) -> Spaces {
+        Spaces {
+            motion_dim: MOTION_DIM,
+            force_steps: self.params.control.substeps,
+            force_channels: FORCE_CHANNELS,
+            action_dim: self.params.control.actions.dim(),
+        }
+    }
+
+    fn reset(&mut self, seed: u64) -> Result<Observation, EnvError> {
+        self.episode = None;
+        let mut rng = StdRng::seed_from_u64(seed);
+        let setup = self.draw(&mut rng);
+        let p = &self.params;
+        let scene_params = SceneParams {
+            mount: setup.mount,
+            ..p.scene
+        };
+        let start = p.start_pose();
+        let mut scene = Scene::new(&scene_params, &start, &setup.hole, rng.next_u64())?;
+        for _ in 0..p.settle_steps {
+            scene.step()?;
+        }
+        let half = 0.5 * p.scene.peg.length;
+        let mouth_nominal = setup.hole.translation.vector - setup.hole_error;
+        let approach = Isometry3::translation(
+            mouth_nominal.x,
+            mouth_nominal.y,
+            mouth_nominal.z + half + p.approach_clearance,
+        );
+        let measured = scene.measure();
+        let control = DoubleLoop::new(*scene.chain(), p.control, &start);
+        let episode = Episode {
+            scene,
+            control,
+            setup,
+            approach,
+            descending: false,
+            t: 0,
+            measured,
+            done: false,
+        };
+        let sample = measured.env.force;
+        let forces = (0..p.control.substeps)
+            .flat_map(|_| sample.iter().copied())
+            .collect();
+        let obs = observe(&episode, forces);
+        self.episode = Some(episode);
+        Ok(obs)
+    }
+
+    fn step(&mut self, action: &[f64]) -> Result<(Observation, StepInfo), EnvError> {
+        let p = &self.params;
+        let episode = self
+            .episode
+            .as_mut()
+            .filter(|e| !e.done)
+            .ok_or(EnvError::NotRunning)?;
+
+        let object = episode
+            .scene
+            .chain()
+            .object_from_joints(&episode.measured.q)
+            .pose;
+        let lateral = (episode.setup.goal.translation.vector - object.translation.vector).xy();
+        episode.descending |= lateral.norm() < p.align_tolerance;
+        let target = if episode.descending {
+            episode.setup.goal
+        } else {
+            episode.approach
+        };
+        // A rejected action changes nothing: the episode goes on as it was.
+        let clipped = episode.control.set_action(&target, &object, action)?;
+
+        // From here a failure leaves the scene part-way through the step: the episode is over.
+        episode.done = true;
+        let n = p.control.substeps;
+        let mut forces = Vec::with_capacity(n * FORCE_CHANNELS);
+        let mut max_force: f64 = 0.0;
+        let mut unsafe_outcome = None;
+        for _ in 0..n {
+            let out = episode.control.step(&episode.measured)?;
+            episode.scene.set_joint_targets(&out.q_target)?;
+            episode.scene.step()?;
+            episode.measured = episode.scene.measure();
+            let f = episode.measured.env.force;
+            forces.extend_from_slice(f.as_slice());
+            max_force = max_force.max(f.norm());
+            let estimate = episode
+                .scene
+                .chain()
+                .object_from_joints(&episode.measured.q);
+            unsafe_outcome = safety(p, episode, &estimate.pose, estimate.residual_m);
+            if unsafe_outcome.is_some() {
+                break;
+            }
+        }
+        // A safety stop ends the step early: the history repeats its last sample.
+        while forces.len() < n * FORCE_CHANNELS {
+            let last = forces.len() - FORCE_CHANNELS;
+            forces.extend_from_within(last..last + FORCE_CHANNELS);
+        }
+        episode.t += 1;
+
+        let depth = episode.scene.depth();
+        let outcome = if let Some(o) = unsafe_outcome {
+            o
+        } else if depth >= p.insertion_depth {
+            Outcome::Success
+        } else if episode.t >= p.episode_steps {
+            Outcome::TimeLimit
+        } else {
+            Outcome::Running
+        };
+        episode.done = outcome != Outcome::Running;
+        let object = episode
+            .scene
+            .chain()
+            .object_from_joints(&episode.measured.q)
+            .pose;
+        let distance = (episode.setup.goal.translation.vector - object.translation.vector).norm();
+        let force = episode.measured.env.force.norm();
+        let info = StepInfo {
+            reward: reward(
+                &p.reward,
+                outcome,
+                distance,
+                force,
+                episode.t,
+                p.episode_steps,
+            ),
+            terminated: matches!(
+                outcome,
+                Outcome::Success | Outcome::ForceLimit | Outcome::ChainViolated
+            ),
+            truncated: outcome == Outcome::TimeLimit,
+            outcome,
+            max_force,
+            depth,
+            clipped,
+        };
+        Ok((observe(episode, forces), info))
+    }
+}

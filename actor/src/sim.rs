@@ -1,0 +1,594 @@
+//! The dual-arm peg-in-hole scene in rapier: two UR5e arms as multibodies, the peg they hold
+//! through two fixed joints (a closed chain), and the hole on a spring-damper mount; stepping,
+//! joint targets and the sensors.
+//!
+//! Kinematics stay in nalgebra f64 (the controller's types); rapier runs in f32 and the
+//! conversion happens only here.
+//!
+//! # What is modelled
+//! - Each arm: a fixed root at DH frame 0 and six dynamic links whose body frames are the DH
+//!   frames 1-6, joined by revolute multibody joints about the DH z axes. Every joint has a
+//!   force-based position servo ([`ServoParams`]); links feel no
+//!   gravity (the UR's own gravity compensation) and have no colliders. Each link's mass sits at
+//!   the middle of the segment between its two DH origins, with an isotropic inertia of a 45 mm
+//!   rod along it.
+//! - The peg: a dynamic cylinder along the object frame's z, under gravity, fixed to each
+//!   flange at the tool centre point by a `FixedJoint` built from the actual poses after the
+//!   arms are placed.
+//! - The hole: a dynamic block (no gravity; the mount carries it) on a 6-DoF `GenericJoint` to a
+//!   fixed ground body whose motors are springs and dampers on every axis
+//!   ([`MountParams`](crate::params::MountParams)); the bore is a ring of cuboids over a closed
+//!   bottom (see [`HoleParams`](crate::params::HoleParams)).
+//! - Contact: `contact_recycling` off (stale normals jam a 2 mm clearance), contact softness
+//!   1000 Hz, ζ = 1 (the default lets the peg sink 1 mm at 18 N), and a short prediction
+//!   distance ([`SceneParams::contact_prediction`]): with rapier's default 2 cm, parry's
+//!   cylinder-cuboid manifolds (which approximate the peg's end faces by squares) gave the peg,
+//!   hovering 6 mm above the rim, a 3 mm deep contact with a sideways normal and a 100 N kick
+//!   in 5 of 12 hole-error episodes.
+//! - Solver: a physics step is [`SceneParams::substeps`] rapier steps of `dt / substeps`, each
+//!   one rapier substep of [`SceneParams::pgs_iterations`] iterations. Substepping here rather
+//!   than with rapier's `num_solver_iterations` lets the force sensors average every substep's
+//!   impulses: rapier keeps only the last substep's, which with two substeps left the peg's
+//!   measured wrenches 6 % out of balance. The arms' mass matrices are rebuilt and factored
+//!   every substep, which dominates the cost of a step.
+//!
+//! # Sensors, all read from the physics
+//! - Joint angles and velocities: the multibody coordinates.
+//! - Wrist wrenches: the grasp joints' constraint impulses. rapier writes each locked row's
+//!   last-substep impulse; linear rows push along joint frame 1's axes at its origin (the tool
+//!   centre point), angular rows turn about the columns of `½ R(q₁, q₂)` (rapier's
+//!   `diff_conj1_2_tr`, half of frame 1's axes when the frames agree), all on body 1 (the
+//!   flange). Force = impulse / substep length; the wrench on the peg is its negative.
+//! - Environment wrench: the mount's motor impulses, the full wrench (normal and friction) the
+//!   mount applies to the block. The block is light and slow, so that equals, to its inertia,
+//!   the wrench the peg exerts on it, i.e. minus the wrench on the peg; it is reported on the
+//!   peg at the peg's tip.
+//! - Insertion depth: the peg's tip below the hole's mouth along the bore's axis.
+
+use crate::convert::{to_isometry, to_pose, to_vector};
+use crate::error::SimError;
+use crate::hole;
+use crate::params::{SceneParams, ServoParams};
+use crate::sensors::ForceNoise;
+use controller::Wrench;
+use controller::chain::ClosedChain;
+use controller::double_loop::Measured;
+use controller::layout::ELBOW_UP_SEED;
+use controller::ur::{Joints, Ur5e};
+use nalgebra::{Isometry3, Matrix3, Point3, UnitQuaternion, Vector3};
+use rapier3d::math::{Pose, Rotation, Vector};
+use rapier3d::prelude::{
+    ColliderBuilder, FixedJointBuilder, GenericJointBuilder, Group, ImpulseJointHandle,
+    InteractionGroups, InteractionTestMode, JointAxesMask, JointAxis, MassProperties, MotorModel,
+    MultibodyJointHandle, PhysicsWorld, RigidBodyBuilder, RigidBodyHandle, SpringCoefficients,
+};
+use std::f64::consts::FRAC_PI_2;
+
+/// Contact softness that holds a 2 mm clearance: 1000 Hz, damping ratio 1.
+const CONTACT_SOFTNESS: (f32, f32) = (1000.0, 1.0);
+
+/// Radius of the rod whose inertia each arm link gets, m.
+const LINK_RADIUS: f64 = 0.045;
+
+/// One arm's handles.
+#[derive(Debug, Clone, Copy)]
+struct Arm {
+    /// The six revolute joints, shoulder pan first.
+    joints: [MultibodyJointHandle; 6],
+    /// Link 6, whose body frame is the flange (DH frame 6).
+    flange: RigidBodyHandle,
+}
+
+/// The simulated scene: the physics world, its handles and the sensor noise.
+pub struct Scene {
+    world: PhysicsWorld,
+    params: SceneParams,
+    chain: ClosedChain,
+    arms: [Arm; 2],
+    peg: RigidBodyHandle,
+    grasps: [ImpulseJointHandle; 2],
+    hole: RigidBodyHandle,
+    mount: ImpulseJointHandle,
+    hole_nominal: Isometry3<f64>,
+    targets: [Joints; 2],
+    noise: ForceNoise,
+    steps: u64,
+    /// The wrist wrenches averaged over the last step's substeps.
+    wrist: [Wrench; 2],
+    /// The environment wrench averaged over the last step's substeps.
+    env: Wrench,
+}
+
+impl Scene {
+    /// A scene at rest: the peg at `object` (world pose of its centroid frame), held by both
+    /// arms on the layout's elbow-up branch with their servos targeting the initial joints, and
+    /// the hole's mouth at `hole` (its z axis the bore's axis, pointing out). `seed` seeds the
+    /// force-sensor noise.
+    pub fn new(
+        params: &SceneParams,
+        object: &Isometry3<f64>,
+        hole: &Isometry3<f64>,
+        seed: u64,
+    ) -> Result<Self, SimError> {
+        let chain = params.layout.chain();
+        let q0 = initial_joints(&chain, object)?;
+
+        let mut world = PhysicsWorld::new();
+        world.gravity = Vector::new(0.0, 0.0, params.gravity as f32);
+        let ip = &mut world.integration_parameters;
+        ip.dt = (params.dt / params.substeps as f64) as f32;
+        ip.num_solver_iterations = 1;
+        ip.num_internal_pgs_iterations = params.pgs_iterations;
+        ip.contact_recycling = false;
+        ip.normalized_prediction_distance = params.contact_prediction as f32;
+        let softness = SpringCoefficients::new(CONTACT_SOFTNESS.0, CONTACT_SOFTNESS.1);
+        ip.contact_softness = softness;
+        ip.static_contact_softness = softness;
+
+        let arms = [
+            build_arm(&mut world, &chain.arms[0], &params.servo, &q0[0]),
+            build_arm(&mut world, &chain.arms[1], &params.servo, &q0[1]),
+        ];
+        let peg = build_peg(&mut world, params, object);
+        let grasps = [
+            close_grasp(&mut world, &chain.arms[0], arms[0].flange, peg),
+            close_grasp(&mut world, &chain.arms[1], arms[1].flange, peg),
+        ];
+        let (hole_body, mount) = build_hole(&mut world, params, hole);
+
+        Ok(Self {
+            world,
+            params: *params,
+            chain,
+            arms,
+            peg,
+            grasps,
+            hole: hole_body,
+            mount,
+            hole_nominal: *hole,
+            targets: q0,
+            noise: ForceNoise::new(&params.sensors, seed),
+            steps: 0,
+            wrist: [Wrench::zero(); 2],
+            env: Wrench::zero(),
+        })
+    }
+
+    /// The parameters the scene was built with.
+    pub fn params(&self) -> &SceneParams {
+        &self.params
+    }
+
+    /// The closed chain the arms form (their kinematics and grasp transforms).
+    pub fn chain(&self) -> &ClosedChain {
+        &self.chain
+    }
+
+    /// Simulated time since the scene was built, s.
+    pub fn time(&self) -> f64 {
+        self.steps as f64 * self.params.dt
+    }
+
+    /// Sets both arms' servo targets, rad. A non-finite target is an error and changes nothing.
+    pub fn set_joint_targets(&mut self, q: &[Joints; 2]) -> Result<(), SimError> {
+        for (arm, qa) in q.iter().enumerate() {
+            if let Some(joint) = qa.iter().position(|x| !x.is_finite()) {
+                return Err(SimError::NonFiniteTarget { arm, joint });
+            }
+        }
+        let ServoParams { stiffness, damping } = self.params.servo;
+        for (arm, qa) in self.arms.iter().zip(q) {
+            for (handle, &target) in arm.joints.iter().zip(qa.iter()) {
+                let (mb, id) = self
+                    .world
+                    .multibody_joints
+                    .get_mut(*handle)
+                    .expect("arm joints live as long as the scene");
+                mb.link_mut(id)
+                    .expect("the handle's link")
+                    .joint
+                    .data
+                    .set_motor_position(
+                        JointAxis::AngX,
+                        target as f32,
+                        stiffness as f32,
+                        damping as f32,
+                    );
+            }
+        }
+        self.targets = *q;
+        Ok(())
+    }
+
+    /// The servo targets in force, rad.
+    pub fn joint_targets(&self) -> [Joints; 2] {
+        self.targets
+    }
+
+    /// One physics step of `dt`: [`SceneParams::substeps`] rapier steps, the force sensors
+    /// averaging their readings over them. Fails if the physics diverged (rapier quarantined a
+    /// body).
+    pub fn step(&mut self) -> Result<(), SimError> {
+        let n = self.params.substeps;
+        let (mut wrist, mut env) = ([Wrench::zero(); 2], Wrench::zero());
+        for _ in 0..n {
+            self.world.step();
+            if !self.world.quarantine().is_empty() {
+                return Err(SimError::Diverged { what: "a body" });
+            }
+            wrist = [0, 1].map(|arm| wrist[arm] + self.read_wrist(arm));
+            env = env + self.read_env();
+        }
+        let mean = 1.0 / n as f64;
+        self.wrist = wrist.map(|w| Wrench::new(w.force * mean, w.torque * mean));
+        self.env = Wrench::new(env.force * mean, env.torque * mean);
+        self.steps += 1;
+        Ok(())
+    }
+
+    /// Both arms' joint angles, rad.
+    pub fn joints(&self) -> [Joints; 2] {
+        [0, 1].map(|arm| self.joint_state(arm).0)
+    }
+
+    /// Both arms' joint velocities, rad/s.
+    pub fn joint_velocities(&self) -> [Joints; 2] {
+        [0, 1].map(|arm| self.joint_state(arm).1)
+    }
+
+    fn joint_state(&self, arm: usize) -> (Joints, Joints) {
+        let mut q = Joints::zeros();
+        let mut qd = Joints::zeros();
+        for (j, handle) in self.arms[arm].joints.iter().enumerate() {
+            let (mb, id) = self
+                .world
+                .multibody_joints
+                .get(*handle)
+                .expect("arm joints live as long as the scene");
+            let link = mb.link(id).expect("the handle's link");
+            q[j] = f64::from(link.joint.coords()[3]);
+            qd[j] = f64::from(mb.joint_velocity(link)[0]);
+        }
+        (q, qd)
+    }
+
+    /// The wrench each end-effector applies to the peg, world frame, torque about its tool
+    /// centre point: exact, from the grasp joints' impulses, averaged over the last step (zero
+    /// before the first).
+    pub fn wrist_wrenches(&self) -> [Wrench; 2] {
+        self.wrist
+    }
+
+    /// One grasp joint's wrench on the peg over the last rapier step.
+    fn read_wrist(&self, arm: usize) -> Wrench {
+        let joint = self
+            .world
+            .impulse_joints
+            .get(self.grasps[arm])
+            .expect("grasp joints live as long as the scene");
+        let frame1 = *self.world.bodies[self.arms[arm].flange].position() * joint.data.local_frame1;
+        let frame2 = *self.world.bodies[self.peg].position() * joint.data.local_frame2;
+        let q1 = to_isometry(&frame1).rotation;
+        let q2 = to_isometry(&frame2).rotation;
+        let scale = self.impulse_to_force();
+        let imp = joint.impulses.map(f64::from);
+        let on_flange_force = q1 * Vector3::new(imp[0], imp[1], imp[2]) * scale;
+        let on_flange_torque =
+            angular_lock_basis(&q1, &q2) * Vector3::new(imp[3], imp[4], imp[5]) * scale;
+        Wrench::new(-on_flange_force, -on_flange_torque)
+    }
+
+    /// The wrench the environment (the hole) applies to the peg, world frame, torque about the
+    /// peg's tip: exact, from the mount's motor impulses, averaged over the last step (zero
+    /// before the first).
+    pub fn env_wrench(&self) -> Wrench {
+        self.env
+    }
+
+    /// The mount's wrench on the peg over the last rapier step.
+    fn read_env(&self) -> Wrench {
+        let joint = self
+            .world
+            .impulse_joints
+            .get(self.mount)
+            .expect("the mount lives as long as the scene");
+        let frame1 = to_isometry(&joint.data.local_frame1); // The ground body sits at the world origin.
+        let frame2 = self.hole_pose() * to_isometry(&joint.data.local_frame2);
+        let scale = self.impulse_to_force();
+        let m = &joint.data.motors;
+        let lin = Vector3::new(m[0].impulse, m[1].impulse, m[2].impulse).map(f64::from);
+        let ang = Vector3::new(m[3].impulse, m[4].impulse, m[5].impulse).map(f64::from);
+        // The impulses act on the ground (body 1), linear ones at frame 2's origin (the mouth);
+        // the block gets the opposite, which (quasi-statically) balances what the peg exerts on
+        // it, and the peg gets the opposite of that: the opposite of the ground's share.
+        let force = -(frame1.rotation * lin * scale);
+        let torque_at_mouth = -(frame1.rotation * ang * scale);
+        let mouth = frame2.translation.vector;
+        let tip = self.tip_position();
+        Wrench::new(force, torque_at_mouth + (mouth - tip).cross(&force))
+    }
+
+    /// A constraint's impulse over the last rapier step to its force: substeps / dt.
+    fn impulse_to_force(&self) -> f64 {
+        self.params.substeps as f64 / self.params.dt
+    }
+
+    /// What the arms' sensors report at this instant: joints, and the wrist and environment
+    /// wrenches with the configured noise and bias.
+    pub fn measure(&mut self) -> Measured {
+        let q = self.joints();
+        let wrist = self.wrist_wrenches();
+        let env = self.env_wrench();
+        Measured {
+            q,
+            wrist: [self.noise.apply(&wrist[0]), self.noise.apply(&wrist[1])],
+            env: self.noise.apply(&env),
+        }
+    }
+
+    /// The peg's pose (its centroid frame), world.
+    pub fn peg_pose(&self) -> Isometry3<f64> {
+        to_isometry(self.world.bodies[self.peg].position())
+    }
+
+    /// The centre of the peg's tip, world.
+    pub fn tip_position(&self) -> Vector3<f64> {
+        (self.peg_pose() * Point3::from(self.params.peg.tip())).coords
+    }
+
+    /// The hole's pose now (its mouth frame), world.
+    pub fn hole_pose(&self) -> Isometry3<f64> {
+        to_isometry(self.world.bodies[self.hole].position())
+    }
+
+    /// The hole's pose at rest on its mount.
+    pub fn hole_nominal(&self) -> &Isometry3<f64> {
+        &self.hole_nominal
+    }
+
+    /// How far the peg's tip is below the hole's mouth along the bore's axis, m; 0 above it.
+    pub fn depth(&self) -> f64 {
+        let hole = self.hole_pose();
+        let axis = hole.rotation * Vector3::z();
+        (hole.translation.vector - self.tip_position())
+            .dot(&axis)
+            .max(0.0)
+    }
+
+    /// How far the lowest point of the peg's lower face is below the bore's bottom, m
+    /// (negative when above it): the contact penetration when the peg rests on the bottom.
+    pub fn bottom_penetration(&self) -> f64 {
+        let hole = self.hole_pose();
+        let axis = hole.rotation * Vector3::z();
+        let bottom = hole.translation.vector - axis * self.params.hole.depth;
+        let peg_axis = self.peg_pose().rotation * Vector3::z();
+        // The face's lowest point sits r·sin(tilt) below its centre.
+        let tilt_sin = peg_axis.cross(&axis).norm();
+        (bottom - self.tip_position()).dot(&axis) + self.params.peg.radius * tilt_sin
+    }
+
+    /// Both tool centre points as the physics has them (flange body pose × tool), world.
+    pub fn tcp_poses(&self) -> [Isometry3<f64>; 2] {
+        [0, 1].map(|arm| {
+            to_isometry(self.world.bodies[self.arms[arm].flange].position())
+                * self.chain.arms[arm].tool
+        })
+    }
+
+    /// How far each grasp joint has stretched: the distance between its two frames' origins, m.
+    pub fn grasp_stretch(&self) -> [f64; 2] {
+        [0, 1].map(|arm| {
+            let joint = self
+                .world
+                .impulse_joints
+                .get(self.grasps[arm])
+                .expect("grasp joints live as long as the scene");
+            let a = *self.world.bodies[self.arms[arm].flange].position() * joint.data.local_frame1;
+            let b = *self.world.bodies[self.peg].position() * joint.data.local_frame2;
+            f64::from((a.translation - b.translation).length())
+        })
+    }
+
+    /// Every body's pose and velocity as raw f32 values, in insertion order: two scenes with
+    /// equal snapshots are in bitwise the same state.
+    pub fn snapshot(&self) -> Vec<f32> {
+        let mut out = Vec::with_capacity(self.world.bodies.len() * 13);
+        for (_, body) in self.world.bodies.iter() {
+            let p = body.position();
+            out.extend_from_slice(&p.translation.to_array());
+            out.extend_from_slice(&p.rotation.to_array());
+            out.extend_from_slice(&body.linvel().to_array());
+            out.extend_from_slice(&body.angvel().to_array());
+        }
+        out
+    }
+}
+
+/// The columns of rapier's angular lock rows for joint frames with world rotations `q1`, `q2`:
+/// the transposed differential of `q1⁻¹ q2` (`diff_conj1_2_tr`), sign-aligned as rapier does.
+fn angular_lock_basis(q1: &UnitQuaternion<f64>, q2: &UnitQuaternion<f64>) -> Matrix3<f64> {
+    let (v1, v2) = (q1.imag(), q2.imag());
+    let (w1, w2) = (q1.w, q2.w);
+    let skew = controller::se3::skew;
+    let diff = (v1 * v2.transpose() + Matrix3::from_diagonal_element(w1 * w2)
+        - skew(&(v1 * w2 + v2 * w1))
+        + skew(&v1) * skew(&v2))
+        * 0.5;
+    diff.transpose() * q1.coords.dot(&q2.coords).signum()
+}
+
+/// Both arms' joints holding the object at `object`, on the elbow-up branch.
+fn initial_joints(chain: &ClosedChain, object: &Isometry3<f64>) -> Result<[Joints; 2], SimError> {
+    let ee = chain.ee_poses(object);
+    let seed = Joints::from_row_slice(&ELBOW_UP_SEED);
+    let mut q = [Joints::zeros(); 2];
+    for arm in 0..2 {
+        q[arm] = chain.arms[arm]
+            .inverse_nearest(&ee[arm], &seed)
+            .map_err(|source| SimError::Unreachable { arm, source })?;
+    }
+    Ok(q)
+}
+
+/// Builds one arm at joints `q0`, its servos targeting `q0`.
+fn build_arm(world: &mut PhysicsWorld, arm: &Ur5e, servo: &ServoParams, q0: &Joints) -> Arm {
+    let frames = arm.frames(q0);
+    let zero = arm.frames(&Joints::zeros());
+    // A revolute joint turns about its frame's x axis: turn x onto the DH z axis.
+    let x_to_z = Isometry3::from_parts(
+        Default::default(),
+        UnitQuaternion::from_axis_angle(&Vector3::y_axis(), -FRAC_PI_2),
+    );
+    let base = world.insert_body(RigidBodyBuilder::fixed().pose(to_pose(&arm.base)));
+    let mut parent = base;
+    let mut joints = Vec::with_capacity(6);
+    for j in 0..6 {
+        // Link j+1 relative to link j at zero angle; the parent's origin lies on the joint axis,
+        // so it is a point of this link too.
+        let rel = zero[j].inverse() * zero[j + 1];
+        let parent_origin = rel.inverse().translation.vector;
+        let length = parent_origin.norm();
+        let mass = controller::ur::UR5E_LINK_MASSES[j];
+        let inertia = mass * (length * length / 12.0 + LINK_RADIUS * LINK_RADIUS / 2.0);
+        let link = world.insert_body(
+            RigidBodyBuilder::dynamic()
+                .pose(to_pose(&frames[j + 1]))
+                .gravity_scale(0.0)
+                .can_sleep(false)
+                .additional_mass_properties(MassProperties::new(
+                    to_vector(&(parent_origin * 0.5)),
+                    mass as f32,
+                    Vector::splat(inertia as f32),
+                )),
+        );
+        let joint = GenericJointBuilder::new(JointAxesMask::LOCKED_REVOLUTE_AXES)
+            .local_frame1(to_pose(&x_to_z))
+            .local_frame2(to_pose(&(rel.inverse() * x_to_z)))
+            .motor_model(JointAxis::AngX, MotorModel::ForceBased)
+            .motor_position(
+                JointAxis::AngX,
+                q0[j] as f32,
+                servo.stiffness as f32,
+                servo.damping as f32,
+            )
+            .contacts_enabled(false)
+            .build();
+        let handle = world
+            .multibody_joints
+            .insert(parent, link, joint, true)
+            .expect("a new link on a chain is a valid multibody joint");
+        joints.push(handle);
+        parent = link;
+    }
+    let joints: [MultibodyJointHandle; 6] = joints.try_into().expect("six joints");
+    place_arm(world, &joints, q0);
+    Arm {
+        joints,
+        flange: parent,
+    }
+}
+
+/// Sets an arm's joint coordinates to `q` (multibody coordinates start at zero and override
+/// the bodies' build poses) and moves its links there.
+fn place_arm(world: &mut PhysicsWorld, joints: &[MultibodyJointHandle; 6], q: &Joints) {
+    let ids = joints.map(|h| world.multibody_joints.get(h).expect("inserted").1);
+    let (mb, _) = world.multibody_joints.get_mut(joints[0]).expect("inserted");
+    // The first forward kinematics refreshes the root's type; displacing before it panics.
+    mb.forward_kinematics(&world.bodies, true);
+    let mut disp = vec![0.0f32; mb.ndofs()];
+    for (j, id) in ids.iter().enumerate() {
+        disp[mb.link(*id).expect("inserted").assembly_id()] = q[j] as f32;
+    }
+    mb.apply_displacements(&disp);
+    mb.forward_kinematics(&world.bodies, true);
+    mb.update_rigid_bodies(&mut world.bodies, true);
+}
+
+/// Interaction groups: the peg touches the hole and nothing else.
+fn groups(member: Group, filter: Group) -> InteractionGroups {
+    InteractionGroups::new(member, filter, InteractionTestMode::And)
+}
+
+/// The peg: a dynamic cylinder along the object frame's z (rapier's cylinders run along y).
+fn build_peg(
+    world: &mut PhysicsWorld,
+    params: &SceneParams,
+    object: &Isometry3<f64>,
+) -> RigidBodyHandle {
+    let peg = &params.peg;
+    let collider = ColliderBuilder::cylinder((0.5 * peg.length) as f32, peg.radius as f32)
+        .position(Pose::from_rotation(Rotation::from_rotation_x(
+            std::f32::consts::FRAC_PI_2,
+        )))
+        .mass(peg.mass as f32)
+        .friction(params.friction as f32)
+        .collision_groups(groups(Group::GROUP_1, Group::GROUP_2));
+    let (handle, _) = world.insert(
+        RigidBodyBuilder::dynamic()
+            .pose(to_pose(object))
+            .can_sleep(false),
+        collider,
+    );
+    handle
+}
+
+/// Fixes the peg to a flange at the arm's tool centre point, from the poses as they are.
+fn close_grasp(
+    world: &mut PhysicsWorld,
+    arm: &Ur5e,
+    flange: RigidBodyHandle,
+    peg: RigidBodyHandle,
+) -> ImpulseJointHandle {
+    let tcp = to_isometry(world.bodies[flange].position()) * arm.tool;
+    let in_peg = to_isometry(world.bodies[peg].position()).inverse() * tcp;
+    let joint = FixedJointBuilder::new()
+        .local_frame1(to_pose(&arm.tool))
+        .local_frame2(to_pose(&in_peg))
+        .contacts_enabled(false);
+    world.insert_impulse_joint(flange, peg, joint)
+}
+
+/// The hole's block at `mouth` on its spring-damper mount to a fixed ground body.
+fn build_hole(
+    world: &mut PhysicsWorld,
+    params: &SceneParams,
+    mouth: &Isometry3<f64>,
+) -> (RigidBodyHandle, ImpulseJointHandle) {
+    let h = &params.hole;
+    let size = h.bore_radius(params.peg.radius) + h.wall;
+    let inertia = h.mass * (size * size / 2.0 + h.depth * h.depth / 12.0);
+    let (block, _) = world.insert(
+        RigidBodyBuilder::dynamic()
+            .pose(to_pose(mouth))
+            .gravity_scale(0.0)
+            .can_sleep(false)
+            .additional_mass_properties(MassProperties::new(
+                Vector::new(0.0, 0.0, (-0.5 * h.depth) as f32),
+                h.mass as f32,
+                Vector::splat(inertia as f32),
+            )),
+        ColliderBuilder::compound(hole::shapes(params.peg.radius, h))
+            .density(0.0)
+            .friction(params.friction as f32)
+            .collision_groups(groups(Group::GROUP_2, Group::GROUP_1)),
+    );
+    let ground = world.insert_body(RigidBodyBuilder::fixed());
+    let m = &params.mount;
+    let mut mount = GenericJointBuilder::new(JointAxesMask::empty())
+        .local_frame1(to_pose(mouth))
+        .contacts_enabled(false);
+    for (axis, k, b) in [
+        (JointAxis::LinX, m.stiffness, m.damping),
+        (JointAxis::LinY, m.stiffness, m.damping),
+        (JointAxis::LinZ, m.stiffness, m.damping),
+        (JointAxis::AngX, m.angular_stiffness, m.angular_damping),
+        (JointAxis::AngY, m.angular_stiffness, m.angular_damping),
+        (JointAxis::AngZ, m.angular_stiffness, m.angular_damping),
+    ] {
+        mount = mount
+            .motor_model(axis, MotorModel::ForceBased)
+            .motor_position(axis, 0.0, k as f32, b as f32);
+    }
+    let mount = world.insert_impulse_joint(ground, block, mount.build());
+    (block, mount)
+}

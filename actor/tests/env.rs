@@ -1,0 +1,225 @@
+//! Tests of the peg-in-hole environment: the scripted policy inserts, resets are deterministic,
+//! bad actions are refused or clipped, episodes end as the task says, and the peg feels no force
+//! before it touches the hole.
+
+use actor::EnvError;
+use actor::env::{EnvParams, FORCE_CHANNELS, MOTION_DIM, MountChoice, PegInHoleEnv, Scenario};
+use actor::scripted::ScriptedPolicy;
+use controller::ControlError;
+use controller::task::{Env, Outcome, StepInfo};
+
+fn config() -> lac_wire::config::Config {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/lac.toml");
+    lac_wire::config::load(path.as_ref()).expect("the shipped config loads")
+}
+
+fn env(scenario: Scenario) -> (PegInHoleEnv, ScriptedPolicy) {
+    let cfg = config();
+    (
+        PegInHoleEnv::new(EnvParams::from_config(&cfg, scenario)),
+        ScriptedPolicy::from_config(&cfg),
+    )
+}
+
+/// Runs the scripted policy from `seed` to the episode's end; every step's info.
+fn run(env: &mut PegInHoleEnv, policy: &ScriptedPolicy, seed: u64) -> Vec<StepInfo> {
+    let mut obs = env.reset(seed).expect("reset");
+    let mut infos = Vec::new();
+    loop {
+        let (next, info) = env.step(policy.act(&obs)).expect("step");
+        obs = next;
+        infos.push(info);
+        if info.terminated || info.truncated {
+            return infos;
+        }
+    }
+}
+
+#[test]
+fn scripted_policy_inserts_on_the_nominal_scene() {
+    let (mut env, policy) = env(Scenario::NOMINAL);
+    for seed in [0, 1, 2] {
+        let infos = run(&mut env, &policy, seed);
+        let last = infos.last().expect("a step");
+        let peak = infos.iter().map(|i| i.max_force).fold(0.0, f64::max);
+        println!(
+            "seed {seed}: {:?} after {} steps, depth {:.1} mm, reward {:.1}, peak |F_env| {peak:.2} N",
+            last.outcome,
+            infos.len(),
+            last.depth * 1e3,
+            last.reward
+        );
+        assert_eq!(last.outcome, Outcome::Success, "seed {seed}");
+        assert!(last.depth >= env.params().insertion_depth);
+        assert!(last.reward > env.params().reward.success_bonus);
+        assert!(peak < env.params().f_max);
+    }
+}
+
+#[test]
+fn spaces_match_the_observations() {
+    let (mut env, policy) = env(Scenario::NOMINAL);
+    let spaces = env.spaces();
+    assert_eq!(spaces.motion_dim, MOTION_DIM);
+    assert_eq!(
+        (spaces.force_steps, spaces.force_channels),
+        (25, FORCE_CHANNELS)
+    );
+    assert_eq!(spaces.action_dim, 9);
+    let obs = env.reset(4).expect("reset");
+    let (next, _) = env.step(policy.act(&obs)).expect("step");
+    for o in [&obs, &next] {
+        assert_eq!(o.motion.len(), spaces.motion_dim);
+        assert_eq!(o.forces.len(), spaces.force_steps * spaces.force_channels);
+        assert!(o.motion.iter().chain(&o.forces).all(|x| x.is_finite()));
+    }
+    // The error to the goal is what the observation's own poses say.
+    let goal = env.setup().expect("an episode").goal.translation.vector;
+    for axis in 0..3 {
+        assert!((next.motion[30 + axis] - (goal[axis] - next.motion[24 + axis])).abs() < 1e-12);
+    }
+}
+
+#[test]
+fn reset_is_deterministic_whatever_ran_before() {
+    let (mut env, policy) = env(Scenario {
+        hole_error: true,
+        mount: MountChoice::AnyMaterial,
+    });
+    let trace = |env: &mut PegInHoleEnv| {
+        let mut obs = env.reset(7).expect("reset");
+        let mut out = vec![obs.clone()];
+        for _ in 0..8 {
+            let (next, info) = env.step(policy.act(&obs)).expect("step");
+            out.push(next.clone());
+            assert_eq!(info.outcome, Outcome::Running);
+            obs = next;
+        }
+        out
+    };
+    let first = trace(&mut env);
+    run(&mut env, &policy, 3);
+    let again = trace(&mut env);
+    assert_eq!(first, again);
+    let (mut fresh, _) = self::env(Scenario {
+        hole_error: true,
+        mount: MountChoice::AnyMaterial,
+    });
+    assert_eq!(first, trace(&mut fresh));
+    // Another seed is another episode.
+    assert_ne!(env.reset(8).expect("reset"), first[0]);
+}
+
+#[test]
+fn non_finite_action_is_refused_and_changes_nothing() {
+    let (mut env, policy) = env(Scenario::NOMINAL);
+    let obs = env.reset(5).expect("reset");
+    let mut bad = policy.act(&obs).to_vec();
+    bad[1] = f64::NAN;
+    let err = env.step(&bad).expect_err("NaN is refused");
+    assert!(
+        matches!(err, EnvError::Control(ControlError::NonFinite { .. })),
+        "{err}"
+    );
+    let short = env.step(&bad[..3]).expect_err("a short action is refused");
+    assert!(
+        matches!(short, EnvError::Control(ControlError::ActionShape { .. })),
+        "{short}"
+    );
+    let after = env.step(policy.act(&obs)).expect("the episode goes on");
+
+    let (mut clean, _) = self::env(Scenario::NOMINAL);
+    let obs = clean.reset(5).expect("reset");
+    assert_eq!(after, clean.step(policy.act(&obs)).expect("step"));
+}
+
+#[test]
+fn out_of_range_actions_are_clipped_and_counted() {
+    let (mut env, policy) = env(Scenario::NOMINAL);
+    let obs = env.reset(6).expect("reset");
+    let mut wild = policy.act(&obs).to_vec();
+    wild[0] = 3.0;
+    wild[4] = -7.5;
+    let (_, info) = env.step(&wild).expect("clipped, not refused");
+    assert_eq!(info.clipped, 2);
+    let (_, info) = env.step(policy.act(&obs)).expect("step");
+    assert_eq!(info.clipped, 0);
+}
+
+#[test]
+fn episodes_end_as_the_task_says() {
+    let cfg = config();
+    let policy = ScriptedPolicy::from_config(&cfg);
+    let mut params = EnvParams::from_config(&cfg, Scenario::NOMINAL);
+    params.episode_steps = 3;
+    let mut short = PegInHoleEnv::new(params);
+    assert!(matches!(short.step(&[0.0; 9]), Err(EnvError::NotRunning)));
+    let infos = run(&mut short, &policy, 0);
+    assert_eq!(infos.len(), 3);
+    let last = infos[2];
+    assert!(last.truncated && !last.terminated);
+    assert_eq!(last.outcome, Outcome::TimeLimit);
+    assert!(matches!(short.step(&[0.0; 9]), Err(EnvError::NotRunning)));
+
+    // With the hole 3-5 mm off (the scenario draws 1-5 mm), the scripted policy lands on the
+    // rim and pushes until the force limit stops it.
+    let (mut env, policy) = env(Scenario {
+        hole_error: true,
+        mount: MountChoice::Default,
+    });
+    let seed = (0..)
+        .find(|&seed| {
+            env.reset(seed).expect("reset");
+            env.setup().expect("an episode").hole_error.norm() > 3e-3
+        })
+        .expect("a large error is drawn");
+    let infos = run(&mut env, &policy, seed);
+    let last = infos.last().expect("a step");
+    let error = env.setup().expect("an episode").hole_error.norm();
+    println!(
+        "hole error {:.2} mm: {:?} at {:.1} N",
+        error * 1e3,
+        last.outcome,
+        last.max_force
+    );
+    assert!(error <= 5e-3);
+    assert_eq!(last.outcome, Outcome::ForceLimit);
+    assert!(last.terminated && last.max_force > env.params().f_max);
+    assert_eq!(last.reward, env.params().reward.unsafe_penalty);
+}
+
+#[test]
+fn peg_feels_no_force_while_above_the_rim() {
+    // With rapier's default 2 cm prediction distance these hole-error episodes kicked the peg
+    // with 20-100 N while its tip hovered 2-7 mm above the mouth (see `SceneParams`).
+    let (mut env, policy) = env(Scenario {
+        hole_error: true,
+        mount: MountChoice::AnyMaterial,
+    });
+    for seed in [1, 5, 8, 11] {
+        let mut obs = env.reset(seed).expect("reset");
+        let height = |env: &PegInHoleEnv| {
+            let s = env.scene().expect("an episode");
+            (s.tip_position() - s.hole_pose().translation.vector).z
+        };
+        loop {
+            let before = height(&env);
+            let (next, info) = env.step(policy.act(&obs)).expect("step");
+            obs = next;
+            // The tip stayed above the mouth all step (it moves at most 5 mm a step).
+            let after = height(&env);
+            if before > 0.002 && after > 0.001 {
+                let height = after;
+                assert!(
+                    info.max_force < 1.0,
+                    "seed {seed}: {} N with the tip {} mm above the mouth",
+                    info.max_force,
+                    height * 1e3
+                );
+            }
+            if info.terminated || info.truncated {
+                break;
+            }
+        }
+    }
+}
