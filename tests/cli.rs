@@ -5,14 +5,13 @@ use std::process::{Command, Output};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 /// Each subcommand not built yet and the one line it prints.
-const NOT_BUILT: [(&str, &str); 13] = [
+const NOT_BUILT: [(&str, &str); 12] = [
     ("train", "issues 4 and 5: learner, distributed training"),
     ("learner", "issue 5: distributed training"),
     ("actor", "issue 5: distributed training"),
     ("dashboard", "issue 7: dashboard"),
     ("report", "issue 6: recordings and reports"),
     ("replay", "issue 6: recordings and reports"),
-    ("bench env", "issue 3: simulation"),
     ("bench learner", "issue 4: learner"),
     ("bench transport", "issue 5: distributed training"),
     ("bench bridge", "issue 8: robot bridge"),
@@ -233,4 +232,25 @@ fn eval_scripted_reports_its_episodes_as_one_json_object() {
     assert!(successes <= 2);
     let force = report["max_force_mean"].as_f64().expect("max_force_mean");
     assert!(force.is_finite() && force >= 0.0, "{force}");
+}
+
+#[test]
+fn bench_env_prints_env_and_physics_rates_beside_the_bare_scene() {
+    let output = lac(&["bench", "env", "--json", "--steps", "50"]);
+    assert_eq!(output.status.code(), Some(0), "{}", stderr(&output));
+    let out = stdout(&output);
+    let report: serde_json::Value = serde_json::from_str(&out).expect("one JSON object");
+    assert_eq!(report["high_level_steps"], 50);
+    let env = report["env_steps_per_s"].as_f64().expect("env_steps_per_s");
+    let physics = report["physics_steps_per_s"]
+        .as_f64()
+        .expect("physics_steps_per_s");
+    // 25 low-level steps per high-level step at 500 Hz under 20 Hz.
+    assert!((physics / env - 25.0).abs() < 1e-9, "{physics} vs {env}");
+    assert!(
+        report["baseline_scene_steps_per_s"]
+            .as_f64()
+            .expect("baseline")
+            > 0.0
+    );
 }

@@ -3,10 +3,15 @@
 use std::process::ExitCode;
 use std::time::Instant;
 
+use actor::env::{EnvParams, PegInHoleEnv, Scenario};
+use actor::params::SceneParams;
+use actor::scripted::ScriptedPolicy;
+use actor::sim::Scene;
 use anyhow::{Context, Result};
 use controller::double_loop::{DoubleLoop, Measured};
 use controller::grasp::GraspDecomposition;
 use controller::se3::Wrench;
+use controller::task::Env;
 use nalgebra::{Isometry3, Vector3};
 
 use crate::cli::{BenchArgs, BenchTarget};
@@ -17,7 +22,7 @@ pub fn run(args: &BenchArgs, config: Option<&std::path::Path>) -> Result<ExitCod
     let pending = || Pending { args: Vec::new() };
     match args.target {
         BenchTarget::Controller => controller(args, config),
-        BenchTarget::Env => not_built("bench env", "issue 3: simulation", pending()),
+        BenchTarget::Env => env(args, config),
         BenchTarget::Learner => not_built("bench learner", "issue 4: learner", pending()),
         BenchTarget::Transport => not_built(
             "bench transport",
@@ -72,7 +77,7 @@ fn controller(args: &BenchArgs, config: Option<&std::path::Path>) -> Result<Exit
         Vector3::zeros(),
     ));
     let action = vec![0.3; params.actions.dim()];
-    let steps = args.steps.max(100);
+    let steps = args.steps.unwrap_or(20_000).max(100);
     let mut poses = Vec::with_capacity(steps);
     let mut seeds = Vec::with_capacity(steps);
     let step_us = time_each(steps, |i| {
@@ -130,6 +135,79 @@ fn controller(args: &BenchArgs, config: Option<&std::path::Path>) -> Result<Exit
              (closed form {:.1}x faster)",
             100.0 * step_p99 / period_us,
             iterative / closed
+        ))?;
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `lac bench env`: high-level environment steps per second with the scripted policy on the
+/// nominal task, one thread, timing `step` only (resets are reported apart), beside the
+/// baseline of the bare physics scene stepped the same number of low-level steps with its joint
+/// targets held, so the ratio is what the controller, the sensors and the episode logic cost.
+fn env(args: &BenchArgs, config: Option<&std::path::Path>) -> Result<ExitCode> {
+    let path = config_file::locate(config)?;
+    let cfg = lac_wire::config::load(&path)?;
+    let params = EnvParams::from_config(&cfg, Scenario::NOMINAL);
+    let substeps = params.control.substeps;
+    let policy = ScriptedPolicy::from_config(&cfg);
+    let mut env = PegInHoleEnv::new(params.clone());
+    let target = args.steps.unwrap_or(2_000).max(50);
+    let (mut steps, mut episodes) = (0usize, 0u64);
+    let (mut step_s, mut reset_s) = (0.0f64, 0.0f64);
+    while steps < target {
+        let start = Instant::now();
+        let mut obs = env.reset(episodes)?;
+        reset_s += start.elapsed().as_secs_f64();
+        episodes += 1;
+        loop {
+            let start = Instant::now();
+            let (next, info) = env.step(policy.act(&obs))?;
+            step_s += start.elapsed().as_secs_f64();
+            steps += 1;
+            if info.terminated || info.truncated || steps >= target {
+                break;
+            }
+            obs = next;
+        }
+    }
+    let env_steps_per_s = steps as f64 / step_s;
+    let physics_steps_per_s = env_steps_per_s * substeps as f64;
+
+    // Baseline: the bare scene, the peg held in the air, as many low-level steps.
+    let scene_params = SceneParams::from_config(&cfg);
+    let hole = nalgebra::Isometry3::translation(
+        params.target_center.x,
+        params.target_center.y,
+        params.target_center.z - 0.2,
+    );
+    let mut scene = Scene::new(&scene_params, &params.start_pose(), &hole, 0)?;
+    let low = steps * substeps;
+    let start = Instant::now();
+    for _ in 0..low {
+        scene.step()?;
+    }
+    let scene_steps_per_s = low as f64 / start.elapsed().as_secs_f64();
+    let report = serde_json::json!({
+        "target": "env",
+        "high_level_steps": steps,
+        "episodes": episodes,
+        "env_steps_per_s": env_steps_per_s,
+        "physics_steps_per_s": physics_steps_per_s,
+        "reset_ms_mean": 1e3 * reset_s / episodes as f64,
+        "baseline_scene_steps_per_s": scene_steps_per_s,
+        "physics_vs_bare_scene": physics_steps_per_s / scene_steps_per_s,
+        "rapier_substeps": scene_params.substeps,
+    });
+    if args.json {
+        print(format_args!("{report}"))?;
+    } else {
+        print(format_args!(
+            "environment, scripted policy, one thread: {env_steps_per_s:.0} high-level steps/s \
+             = {physics_steps_per_s:.0} low-level (physics + control) steps/s; reset \
+             {:.1} ms\nbare scene, same steps: {scene_steps_per_s:.0} steps/s (the env runs \
+             at {:.2} of it)",
+            1e3 * reset_s / episodes as f64,
+            physics_steps_per_s / scene_steps_per_s
         ))?;
     }
     Ok(ExitCode::SUCCESS)

@@ -79,9 +79,10 @@ pub struct BenchArgs {
     /// Print one JSON object on stdout instead of a table.
     #[arg(long)]
     pub json: bool,
-    /// Control steps to time (controller).
-    #[arg(long, default_value_t = 20_000)]
-    pub steps: usize,
+    /// Steps to time: control steps (controller, default 20000) or high-level environment
+    /// steps (env, default 2000).
+    #[arg(long)]
+    pub steps: Option<usize>,
 }
 
 /// The benchmark targets.
@@ -89,7 +90,7 @@ pub struct BenchArgs {
 pub enum BenchTarget {
     /// One double-loop step for both arms, closed-form IK against iterative IK.
     Controller,
-    /// Environment steps per second (not built yet: issue 3).
+    /// High-level environment steps per second, scripted policy, against the bare scene.
     Env,
     /// Learner updates per second (not built yet: issue 4).
     Learner,
