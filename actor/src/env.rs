@@ -58,6 +58,30 @@ pub const MOTION_DIM: usize = 37;
 /// Force channels per low-level sample: `F_env` along x, y, z.
 pub const FORCE_CHANNELS: usize = 3;
 
+/// The factor each motion entry's SI value is multiplied by in the observation, so that every
+/// entry a policy sees is of order one: twists in 0.1 m/s, the goal error in 0.1 m, forces in
+/// 10 N, the depth in 5 cm; poses as they are.
+pub const MOTION_SCALE: [f64; MOTION_DIM] = {
+    let mut s = [1.0; MOTION_DIM];
+    let mut i = 12;
+    while i < 15 {
+        s[i] = 10.0;
+        s[i + 6] = 10.0;
+        i += 1;
+    }
+    s[30] = 10.0;
+    s[31] = 10.0;
+    s[32] = 10.0;
+    s[33] = 0.1;
+    s[34] = 0.1;
+    s[35] = 0.1;
+    s[36] = 20.0;
+    s
+};
+
+/// The factor the force history's samples (N) are multiplied by: forces in 10 N.
+pub const FORCE_SCALE: f64 = 0.1;
+
 /// Which hole an episode draws.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum MountChoice {
@@ -282,6 +306,10 @@ fn observe(episode: &Episode, forces: Vec<f64>) -> Observation {
     motion.extend_from_slice(m.env.force.as_slice());
     motion.push(episode.scene.depth());
     debug_assert_eq!(motion.len(), MOTION_DIM);
+    for (x, scale) in motion.iter_mut().zip(MOTION_SCALE) {
+        *x *= scale;
+    }
+    let forces = forces.into_iter().map(|f| f * FORCE_SCALE).collect();
     Observation { motion, forces }
 }
 

@@ -3,7 +3,10 @@
 //! before it touches the hole.
 
 use actor::EnvError;
-use actor::env::{EnvParams, FORCE_CHANNELS, MOTION_DIM, MountChoice, PegInHoleEnv, Scenario};
+use actor::env::{
+    EnvParams, FORCE_CHANNELS, FORCE_SCALE, MOTION_DIM, MOTION_SCALE, MountChoice, PegInHoleEnv,
+    Scenario,
+};
 use actor::scripted::ScriptedPolicy;
 use controller::ControlError;
 use controller::task::{Env, Outcome, StepInfo};
@@ -73,10 +76,22 @@ fn spaces_match_the_observations() {
         assert_eq!(o.forces.len(), spaces.force_steps * spaces.force_channels);
         assert!(o.motion.iter().chain(&o.forces).all(|x| x.is_finite()));
     }
-    // The error to the goal is what the observation's own poses say.
+    // The error to the goal is what the observation's own poses say, each in its own scale.
     let goal = env.setup().expect("an episode").goal.translation.vector;
     for axis in 0..3 {
-        assert!((next.motion[30 + axis] - (goal[axis] - next.motion[24 + axis])).abs() < 1e-12);
+        let peg = next.motion[24 + axis] / MOTION_SCALE[24 + axis];
+        let error = next.motion[30 + axis] / MOTION_SCALE[30 + axis];
+        assert!((error - (goal[axis] - peg)).abs() < 1e-12);
+    }
+    // Forces come in 10 N: the peg's own F_env entry matches the last history sample.
+    let last = &next.forces[next.forces.len() - FORCE_CHANNELS..];
+    for axis in 0..3 {
+        let f = next.motion[33 + axis] / MOTION_SCALE[33 + axis];
+        assert!(
+            (f - last[axis] / FORCE_SCALE).abs() < 1e-9,
+            "{f} vs {}",
+            last[axis]
+        );
     }
 }
 
