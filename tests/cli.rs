@@ -5,14 +5,13 @@ use std::process::{Command, Output};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 /// Each subcommand not built yet and the one line it prints.
-const NOT_BUILT: [(&str, &str); 12] = [
+const NOT_BUILT: [(&str, &str); 11] = [
     ("train", "issues 4 and 5: learner, distributed training"),
     ("learner", "issue 5: distributed training"),
     ("actor", "issue 5: distributed training"),
     ("dashboard", "issue 7: dashboard"),
     ("report", "issue 6: recordings and reports"),
     ("replay", "issue 6: recordings and reports"),
-    ("bench learner", "issue 4: learner"),
     ("bench transport", "issue 5: distributed training"),
     ("bench bridge", "issue 8: robot bridge"),
     ("bridge", "issue 8: robot bridge"),
@@ -63,16 +62,28 @@ impl Scratch {
 
     /// Writes the shipped config with its one line starting `old` replaced by `new`.
     fn edited_config(&self, old: &str, new: &str) -> PathBuf {
+        self.edited_config_lines(&[(old, new)])
+    }
+
+    /// Writes the shipped config with each one line starting `old` replaced by its `new`.
+    fn edited_config_lines(&self, edits: &[(&str, &str)]) -> PathBuf {
         let shipped = std::fs::read_to_string(workspace_root().join("configs/lac.toml"))
             .expect("shipped config is readable");
-        assert_eq!(
-            shipped.lines().filter(|line| line.starts_with(old)).count(),
-            1,
-            "expected one line starting with {old:?}"
-        );
+        for (old, _) in edits {
+            assert_eq!(
+                shipped.lines().filter(|line| line.starts_with(old)).count(),
+                1,
+                "expected one line starting with {old:?}"
+            );
+        }
         let edited: Vec<&str> = shipped
             .lines()
-            .map(|line| if line.starts_with(old) { new } else { line })
+            .map(|line| {
+                edits
+                    .iter()
+                    .find(|(old, _)| line.starts_with(old))
+                    .map_or(line, |(_, new)| new)
+            })
             .collect();
         let path = self.0.join("lac.toml");
         std::fs::write(&path, edited.join("\n")).expect("temp config can be written");
@@ -181,7 +192,7 @@ fn not_built_subcommands_exit_2_with_one_line() {
 
 #[test]
 fn not_built_subcommands_take_any_arguments() {
-    let output = lac(&["train", "--local", "-x", "3"]);
+    let output = lac(&["train", "--machines", "a,b", "-x", "3"]);
     assert_eq!(output.status.code(), Some(2));
     assert_eq!(
         stderr(&output),
@@ -252,5 +263,82 @@ fn bench_env_prints_env_and_physics_rates_beside_the_bare_scene() {
             .as_f64()
             .expect("baseline")
             > 0.0
+    );
+}
+
+#[test]
+fn train_local_learns_checkpoints_and_resumes() {
+    let scratch = Scratch::new("train");
+    // Small networks and a short warm-up, so updates run within seconds.
+    let config = scratch.edited_config_lines(&[
+        ("actor_hidden =", "actor_hidden = [32, 32]"),
+        ("critic_hidden =", "critic_hidden = [32, 32]"),
+        ("batch_size =", "batch_size = 16"),
+        ("replay_capacity =", "replay_capacity = 2000"),
+        ("warmup_steps =", "warmup_steps = 60"),
+    ]);
+    let out = scratch.0.join("run");
+    let config = config.to_str().expect("utf-8 path");
+    let out_s = out.to_str().expect("utf-8 path");
+    let train = |steps: &str, resume: bool| {
+        let mut args = vec![
+            "--config",
+            config,
+            "train",
+            "--local",
+            "--steps",
+            steps,
+            "--eval-every",
+            "100",
+            "--eval-episodes",
+            "1",
+            "--out",
+            out_s,
+        ];
+        if resume {
+            args.push("--resume");
+        }
+        let output = lac(&args);
+        assert_eq!(output.status.code(), Some(0), "{}", stderr(&output));
+        serde_json::from_str::<serde_json::Value>(&stdout(&output)).expect("one JSON summary")
+    };
+    let first = train("150", false);
+    let steps = first["env_steps"].as_u64().expect("env_steps");
+    assert!(steps >= 150, "{first}");
+    assert!(first["updates"].as_u64().expect("updates") > 0, "{first}");
+    assert!(out.join("learner.safetensors").exists() && out.join("replay.safetensors").exists());
+    let curve = std::fs::read_to_string(out.join("curve.csv")).expect("curve.csv");
+    assert!(curve.lines().count() >= 2, "{curve}");
+    // Resuming continues from the checkpoint's counters, not from zero.
+    let second = train("250", true);
+    assert!(
+        second["env_steps"].as_u64().expect("env_steps") >= 250,
+        "{second}"
+    );
+    assert!(
+        second["updates"].as_u64() > first["updates"].as_u64(),
+        "{second} vs {first}"
+    );
+    let episodes = std::fs::read_to_string(out.join("episodes.csv")).expect("episodes.csv");
+    assert_eq!(
+        episodes
+            .lines()
+            .filter(|l| l.starts_with("episode,"))
+            .count(),
+        1
+    );
+}
+
+#[test]
+fn bench_learner_prints_the_update_rate() {
+    let output = lac(&["bench", "learner", "--json", "--seconds", "0.5"]);
+    assert_eq!(output.status.code(), Some(0), "{}", stderr(&output));
+    let report: serde_json::Value =
+        serde_json::from_str(&stdout(&output)).expect("one JSON object");
+    assert!(report["updates_per_s"].as_f64().expect("updates_per_s") > 0.0);
+    // Either PyTorch's figure and the ratio, or the reason there is none.
+    assert!(
+        report["ratio"].is_number() || report["torch_skipped"].is_string(),
+        "{report}"
     );
 }

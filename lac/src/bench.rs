@@ -23,7 +23,7 @@ pub fn run(args: &BenchArgs, config: Option<&std::path::Path>) -> Result<ExitCod
     match args.target {
         BenchTarget::Controller => controller(args, config),
         BenchTarget::Env => env(args, config),
-        BenchTarget::Learner => not_built("bench learner", "issue 4: learner", pending()),
+        BenchTarget::Learner => learner(args, config),
         BenchTarget::Transport => not_built(
             "bench transport",
             "issue 5: distributed training",
@@ -209,6 +209,30 @@ fn env(args: &BenchArgs, config: Option<&std::path::Path>) -> Result<ExitCode> {
             1e3 * reset_s / episodes as f64,
             physics_steps_per_s / scene_steps_per_s
         ))?;
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `lac bench learner`: LAC updates per second (SAC, LSTM encoder, the task's shapes, Table I
+/// sizes, one thread unless `--threads`), beside PyTorch on the identical update in the same run
+/// when a Python with torch is found (`$LAC_TORCH_PYTHON`, `bench/.venv`, or `python3`; see
+/// `bench/setup_torch.sh`).
+fn learner(args: &BenchArgs, config: Option<&std::path::Path>) -> Result<ExitCode> {
+    let path = config_file::locate(config)?;
+    let cfg = lac_wire::config::load(&path)?;
+    let mut params = learner::LearnerParams::from_config(&cfg.sac);
+    params.threads = args.threads.unwrap_or(1);
+    let spaces = PegInHoleEnv::new(EnvParams::from_config(&cfg, Scenario::NOMINAL)).spaces();
+    let seconds = args.seconds.unwrap_or(10.0);
+    let comparison = learner::bench::compare(&params, spaces, seconds)?;
+    let mut report = comparison.to_json();
+    report["target"] = "learner".into();
+    report["batch_size"] = params.batch_size.into();
+    report["force_steps"] = spaces.force_steps.into();
+    if args.json {
+        print(format_args!("{report}"))?;
+    } else {
+        print(format_args!("{}", serde_json::to_string_pretty(&report)?))?;
     }
     Ok(ExitCode::SUCCESS)
 }

@@ -25,8 +25,8 @@ pub struct Cli {
 /// The subcommands.
 #[derive(Subcommand, Debug)]
 pub enum Command {
-    /// Train a policy: learner and simulation actors together (not built yet)
-    Train(Pending),
+    /// Train a policy (`--local`: one process, no transport; distributed is not built yet)
+    Train(TrainArgs),
     /// Run the learner process (not built yet)
     Learner(Pending),
     /// Run one simulation actor process (not built yet)
@@ -83,6 +83,12 @@ pub struct BenchArgs {
     /// steps (env, default 2000).
     #[arg(long)]
     pub steps: Option<usize>,
+    /// Seconds to time (learner, default 10).
+    #[arg(long)]
+    pub seconds: Option<f64>,
+    /// Threads for the learner's update (learner, default 1).
+    #[arg(long)]
+    pub threads: Option<usize>,
 }
 
 /// The benchmark targets.
@@ -92,7 +98,7 @@ pub enum BenchTarget {
     Controller,
     /// High-level environment steps per second, scripted policy, against the bare scene.
     Env,
-    /// Learner updates per second (not built yet: issue 4).
+    /// LAC updates per second, beside PyTorch on the identical update when torch is found.
     Learner,
     /// Transport throughput and latency (not built yet: issue 5).
     Transport,
@@ -159,4 +165,36 @@ impl EvalScenario {
             EvalScenario::Materials => "materials",
         }
     }
+}
+
+/// `lac train`.
+#[derive(Args, Debug)]
+pub struct TrainArgs {
+    /// One process: environment and learner together, no transport.
+    #[arg(long)]
+    pub local: bool,
+    /// Environment steps to train for [default: sac.max_env_steps].
+    #[arg(long)]
+    pub steps: Option<u64>,
+    /// Run seed [default: run.seed].
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Run directory for checkpoints and curves [default: runs/<run.name>/seed-<seed>].
+    #[arg(long)]
+    pub out: Option<std::path::PathBuf>,
+    /// Continue from the run directory's checkpoint when there is one.
+    #[arg(long)]
+    pub resume: bool,
+    /// Evaluate the deterministic policy every this many environment steps.
+    #[arg(long, default_value_t = 5_000)]
+    pub eval_every: u64,
+    /// Evaluation episodes.
+    #[arg(long, default_value_t = 20)]
+    pub eval_episodes: usize,
+    /// Seed of the evaluation seed set (the same set at every evaluation).
+    #[arg(long, default_value_t = 1_000_000)]
+    pub eval_seed: u64,
+    /// Arguments of the distributed trainer to come (issue 5).
+    #[arg(trailing_var_arg = true, allow_hyphen_values = true, hide = true)]
+    pub rest: Vec<String>,
 }

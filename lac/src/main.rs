@@ -8,6 +8,7 @@ mod cli;
 mod config_file;
 mod eval;
 mod logging;
+mod train;
 
 use std::io::Write;
 use std::process::ExitCode;
@@ -35,7 +36,7 @@ fn run() -> Result<ExitCode> {
         Command::Config(command) => config(command, cli.config.as_deref()),
         // Where each subcommand still to come will be built. An issue that builds one replaces
         // its arm here with the real call.
-        Command::Train(p) => not_built("train", "issues 4 and 5: learner, distributed training", p),
+        Command::Train(args) => train::run(&args, cli.config.as_deref()),
         Command::Learner(p) => not_built("learner", "issue 5: distributed training", p),
         Command::Actor(p) => not_built("actor", "issue 5: distributed training", p),
         Command::Dashboard(p) => not_built("dashboard", "issue 7: dashboard", p),

@@ -1,0 +1,310 @@
+//! Element-wise kernels, compiled for the best instruction set the CPU has (AVX-512, AVX2+FMA,
+//! or plain SSE2) and picked at run time through `pulp`, without `unsafe` here.
+//!
+//! The helpers marked `#[inline(always)]` are meant to be called inside [`vectorized`], where
+//! they inline into the dispatched copy and auto-vectorise; `mul_add` there is one FMA
+//! instruction (outside, on a baseline build, it would be a slow library call).
+
+/// Runs `f` compiled for the best instruction set available.
+#[inline(always)]
+pub fn vectorized<R>(f: impl FnOnce() -> R) -> R {
+    pulp::Arch::new().dispatch(f)
+}
+
+/// Lanes of the partial sums in [`dot`] and [`sum`]: one AVX-512 register.
+const LANES: usize = 16;
+
+/// Dot product of two equally long slices, with [`LANES`] partial sums.
+#[inline(always)]
+pub fn dot(a: &[f32], b: &[f32]) -> f32 {
+    let n = a.len().min(b.len());
+    let (a, b) = (&a[..n], &b[..n]);
+    let mut acc = [0.0f32; LANES];
+    let (ha, ta) = a.split_at(n - n % LANES);
+    let (hb, tb) = b.split_at(n - n % LANES);
+    for (ca, cb) in ha.chunks_exact(LANES).zip(hb.chunks_exact(LANES)) {
+        for l in 0..LANES {
+            acc[l] = ca[l].mul_add(cb[l], acc[l]);
+        }
+    }
+    let mut s = acc.iter().sum::<f32>();
+    for (&x, &y) in ta.iter().zip(tb) {
+        s = x.mul_add(y, s);
+    }
+    s
+}
+
+/// Sum of a slice, with [`LANES`] partial sums.
+pub fn sum(x: &[f32]) -> f32 {
+    vectorized(
+        #[inline(always)]
+        || {
+            let mut acc = [0.0f32; LANES];
+            let chunks = x.chunks_exact(LANES);
+            let tail = chunks.remainder();
+            for c in chunks {
+                for l in 0..LANES {
+                    acc[l] += c[l];
+                }
+            }
+            acc.iter().sum::<f32>() + tail.iter().sum::<f32>()
+        },
+    )
+}
+
+/// Numerator and denominator of [`tanh`]'s rational approximation: `tanh(x) ≈ p / q`, with
+/// `q` in [0.0048, 0.9], so that several quotients can share one division.
+#[inline(always)]
+#[allow(clippy::excessive_precision)] // Eigen's coefficients as published.
+pub fn tanh_pq(x: f32) -> (f32, f32) {
+    let x = x.clamp(-7.905_311, 7.905_311);
+    let x2 = x * x;
+    let mut p = x2.mul_add(-2.760_768_5e-16, 2.000_187_9e-13);
+    p = x2.mul_add(p, -8.604_671_5e-11);
+    p = x2.mul_add(p, 5.122_297e-8);
+    p = x2.mul_add(p, 1.485_722_4e-5);
+    p = x2.mul_add(p, 6.372_619_3e-4);
+    p = x2.mul_add(p, 4.893_524_6e-3);
+    p *= x;
+    let mut q = x2.mul_add(1.198_258_4e-6, 1.185_347e-4);
+    q = x2.mul_add(q, 2.268_434_6e-3);
+    q = x2.mul_add(q, 4.893_525e-3);
+    (p, q)
+}
+
+/// tanh to within about 3e-7 relative: Eigen's rational approximation, clamped where tanh rounds
+/// to ±1 in f32.
+#[inline(always)]
+pub fn tanh(x: f32) -> f32 {
+    let (p, q) = tanh_pq(x);
+    p / q
+}
+
+/// The four LSTM gate activations `(σ(a_i), σ(a_f), tanh(a_g), σ(a_o))` with one division
+/// instead of four: `σ(x) = (q + p) / 2q` for `(p, q) = tanh_pq(x/2)`, and the four quotients
+/// share the reciprocal of the product of their denominators. Within 5e-7 absolute of the
+/// separate [`sigmoid`] and [`tanh`].
+#[inline(always)]
+pub fn lstm_gates(ai: f32, af: f32, ag: f32, ao: f32) -> (f32, f32, f32, f32) {
+    let (pi, qi) = tanh_pq(0.5 * ai);
+    let (pf, qf) = tanh_pq(0.5 * af);
+    let (pg, qg) = tanh_pq(ag);
+    let (po, qo) = tanh_pq(0.5 * ao);
+    let (if_, go) = (qi * qf, qg * qo);
+    let r = 1.0 / (if_ * go);
+    let (r_go, r_if) = (r * go, r * if_);
+    (
+        0.5 * (qi + pi) * qf * r_go,
+        0.5 * (qf + pf) * qi * r_go,
+        pg * qo * r_if,
+        0.5 * (qo + po) * qg * r_if,
+    )
+}
+
+/// The logistic function through [`tanh`], to within about 1e-7 absolute.
+#[inline(always)]
+pub fn sigmoid(x: f32) -> f32 {
+    0.5f32.mul_add(tanh(0.5 * x), 0.5)
+}
+
+/// `x`, or zero if `x` is subnormal: keeps optimiser state and weights out of the slow path
+/// that subnormal operands take through the FPU.
+#[inline(always)]
+pub fn flush(x: f32) -> f32 {
+    if x.abs() < f32::MIN_POSITIVE { 0.0 } else { x }
+}
+
+/// ReLU in place.
+pub fn relu(y: &mut [f32]) {
+    vectorized(
+        #[inline(always)]
+        || {
+            for v in y.iter_mut() {
+                *v = v.max(0.0);
+            }
+        },
+    );
+}
+
+/// Backward of ReLU in place: `dy` is zeroed where the output `y` was not positive.
+pub fn relu_backward(dy: &mut [f32], y: &[f32]) {
+    vectorized(
+        #[inline(always)]
+        || {
+            for (d, &v) in dy.iter_mut().zip(y) {
+                *d = if v > 0.0 { *d } else { 0.0 };
+            }
+        },
+    );
+}
+
+/// `out[r, :] = bias[r] + Σ_k w[r, k] z[k, :]` for `m` output rows over `n` columns, where
+/// rows of `out` and `z` are `out_rs` and `z_rs` apart and `w: [m, k]` is row-major: the
+/// LSTM's products in its batch-minor layout, where the batch is the vector dimension. A tile of
+/// 2 rows × 128 columns (16 registers) accumulates while each `z` row is loaded once for both.
+#[allow(clippy::too_many_arguments)]
+pub fn affine_cols_major(
+    out: &mut [f32],
+    out_rs: usize,
+    w: &[f32],
+    z: &[f32],
+    z_rs: usize,
+    bias: Option<&[f32]>,
+    m: usize,
+    k: usize,
+    n: usize,
+) {
+    if m == 0 || n == 0 {
+        return;
+    }
+    assert!(w.len() >= m * k, "affine_cols_major: weights too short");
+    assert!(
+        out.len() >= (m - 1) * out_rs + n,
+        "affine_cols_major: output too short"
+    );
+    assert!(
+        k == 0 || z.len() >= (k - 1) * z_rs + n,
+        "affine_cols_major: input too short"
+    );
+    assert!(
+        bias.is_none_or(|b| b.len() >= m),
+        "affine_cols_major: bias too short"
+    );
+    vectorized(
+        #[inline(always)]
+        || {
+            let mut b0 = 0;
+            while b0 + 128 <= n {
+                cm_rows::<128>(out, out_rs, w, z, z_rs, bias, m, k, b0);
+                b0 += 128;
+            }
+            while b0 + 16 <= n {
+                cm_rows::<16>(out, out_rs, w, z, z_rs, bias, m, k, b0);
+                b0 += 16;
+            }
+            while b0 < n {
+                cm_rows::<1>(out, out_rs, w, z, z_rs, bias, m, k, b0);
+                b0 += 1;
+            }
+        },
+    );
+}
+
+/// Columns `b0..b0 + NB` of every row of [`affine_cols_major`], two rows at a time.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn cm_rows<const NB: usize>(
+    out: &mut [f32],
+    out_rs: usize,
+    w: &[f32],
+    z: &[f32],
+    z_rs: usize,
+    bias: Option<&[f32]>,
+    m: usize,
+    k: usize,
+    b0: usize,
+) {
+    let mut r0 = 0;
+    while r0 + 2 <= m {
+        cm_tile::<2, NB>(out, out_rs, w, z, z_rs, bias, k, r0, b0);
+        r0 += 2;
+    }
+    if r0 < m {
+        cm_tile::<1, NB>(out, out_rs, w, z, z_rs, bias, k, r0, b0);
+    }
+}
+
+/// Rows `r0..r0 + R`, columns `b0..b0 + NB` of [`affine_cols_major`].
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn cm_tile<const R: usize, const NB: usize>(
+    out: &mut [f32],
+    out_rs: usize,
+    w: &[f32],
+    z: &[f32],
+    z_rs: usize,
+    bias: Option<&[f32]>,
+    k: usize,
+    r0: usize,
+    b0: usize,
+) {
+    let mut acc = [[0.0f32; NB]; R];
+    if let Some(bias) = bias {
+        for (r, row) in acc.iter_mut().enumerate() {
+            *row = [bias[r0 + r]; NB];
+        }
+    }
+    let ws: [&[f32]; R] = std::array::from_fn(|r| &w[(r0 + r) * k..(r0 + r + 1) * k]);
+    for kk in 0..k {
+        let zr: &[f32; NB] = z[kk * z_rs + b0..kk * z_rs + b0 + NB]
+            .try_into()
+            .expect("an NB-wide block");
+        for r in 0..R {
+            let wv = ws[r][kk];
+            for l in 0..NB {
+                acc[r][l] = wv.mul_add(zr[l], acc[r][l]);
+            }
+        }
+    }
+    for (r, row) in acc.iter().enumerate() {
+        let at = (r0 + r) * out_rs + b0;
+        let o: &mut [f32; NB] = (&mut out[at..at + NB])
+            .try_into()
+            .expect("an NB-wide block");
+        *o = *row;
+    }
+}
+
+/// Writes `bias` into each of the first `rows` rows of the row-major `out` (row length `bias.len()`).
+pub fn broadcast_rows(out: &mut [f32], bias: &[f32], rows: usize) {
+    for row in out.chunks_exact_mut(bias.len()).take(rows) {
+        row.copy_from_slice(bias);
+    }
+}
+
+/// Column sums of the row-major `rows × out.len()` matrix `x`, written to `out`.
+pub fn col_sums(x: &[f32], rows: usize, out: &mut [f32]) {
+    let cols = out.len();
+    vectorized(
+        #[inline(always)]
+        || {
+            out.fill(0.0);
+            for row in x.chunks_exact(cols).take(rows) {
+                for (o, &v) in out.iter_mut().zip(row) {
+                    *o += v;
+                }
+            }
+        },
+    );
+}
+
+/// Whether every value is finite.
+pub fn all_finite(x: &[f32]) -> bool {
+    vectorized(
+        #[inline(always)]
+        || {
+            let mut ok = true;
+            for chunk in x.chunks(1024) {
+                let mut bad = 0u32;
+                for &v in chunk {
+                    bad |= u32::from(!v.is_finite());
+                }
+                ok &= bad == 0;
+            }
+            ok
+        },
+    )
+}
+
+/// `target = polyak · target + (1 - polyak) · source`, element-wise, subnormals flushed.
+pub fn polyak(target: &mut [f32], source: &[f32], polyak: f32) {
+    let rest = 1.0 - polyak;
+    vectorized(
+        #[inline(always)]
+        || {
+            for (t, &s) in target.iter_mut().zip(source) {
+                *t = flush(t.mul_add(polyak, rest * s));
+            }
+        },
+    );
+}

@@ -1,0 +1,173 @@
+//! Checkpoints: an exact round trip, exact resumption (N updates, save, load, M more equals N+M
+//! straight through), refusal of mismatched networks, and the policy read from a file.
+
+use learner::bench::random_replay;
+use learner::{
+    Algorithm, Batch, CheckpointError, EncoderKind, Learner, LearnerParams, PointMass,
+    PointMassParams, Policy, Rng, Trainer,
+};
+use std::collections::BTreeMap;
+
+use crate::common::{SPACES, small_params, temp_dir};
+
+fn run(learner: &mut Learner, updates: usize, seed: u64) {
+    let replay = random_replay(SPACES, 64, seed);
+    let mut batch = Batch::zeros(learner.params().batch_size, &SPACES);
+    for _ in 0..updates {
+        let rng = learner.rng_mut();
+        replay.sample(rng, &mut batch);
+        learner.update(&batch).unwrap();
+    }
+}
+
+fn same(a: &Learner, b: &Learner) {
+    assert_eq!(a.updates(), b.updates());
+    assert_eq!(a.actor_params(), b.actor_params());
+    assert_eq!(a.critic_params(), b.critic_params());
+    assert_eq!(a.critic_target_params(), b.critic_target_params());
+    assert_eq!(a.actor_target_params(), b.actor_target_params());
+    assert_eq!(a.alpha(), b.alpha());
+}
+
+#[test]
+fn resuming_from_a_checkpoint_continues_exactly() {
+    for (algorithm, encoder) in [
+        (Algorithm::Sac, EncoderKind::Lstm),
+        (Algorithm::Td3, EncoderKind::Lstm),
+        (Algorithm::Sac, EncoderKind::LastSample),
+    ] {
+        let params = LearnerParams {
+            algorithm,
+            encoder,
+            ..small_params()
+        };
+        let dir = temp_dir(&format!("resume-{}-{}", algorithm.name(), encoder.name()));
+        let path = dir.join("learner.safetensors");
+        let mut straight = Learner::new(&params, SPACES, 5).unwrap();
+        run(&mut straight, 3, 1);
+        straight.save(&path, &BTreeMap::new()).unwrap();
+        let (mut resumed, _) = Learner::load(&path, &params, SPACES).unwrap();
+        same(&straight, &resumed);
+        run(&mut straight, 5, 2);
+        run(&mut resumed, 5, 2);
+        same(&straight, &resumed);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}
+
+#[test]
+fn a_checkpoint_for_other_networks_is_refused() {
+    let params = small_params();
+    let dir = temp_dir("mismatch");
+    let path = dir.join("learner.safetensors");
+    Learner::new(&params, SPACES, 1)
+        .unwrap()
+        .save(&path, &BTreeMap::new())
+        .unwrap();
+    let other = LearnerParams {
+        lstm_hidden: 6,
+        ..params.clone()
+    };
+    match Learner::load(&path, &other, SPACES) {
+        Err(CheckpointError::Mismatch {
+            key,
+            found,
+            expected,
+            ..
+        }) => {
+            assert_eq!(
+                (key.as_str(), found.as_str(), expected.as_str()),
+                ("lstm_hidden", "5", "6")
+            );
+        }
+        other => panic!("expected a mismatch, got {other:?}"),
+    }
+    let td3 = LearnerParams {
+        algorithm: Algorithm::Td3,
+        ..params
+    };
+    let err = Learner::load(&path, &td3, SPACES).unwrap_err().to_string();
+    assert!(err.contains("algorithm") && err.contains("sac"), "{err}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_policy_read_from_a_checkpoint_acts_like_the_learners_actor() {
+    let params = small_params();
+    let dir = temp_dir("policy");
+    let path = dir.join("learner.safetensors");
+    let mut learner = Learner::new(&params, SPACES, 2).unwrap();
+    run(&mut learner, 2, 3);
+    learner.save(&path, &BTreeMap::new()).unwrap();
+    let mut loaded = Policy::load(&path).unwrap();
+    let mut live = Policy::from_learner(&learner);
+    assert_eq!(loaded.spaces(), SPACES);
+    let mut rng = Rng::seed_from(1);
+    let f = SPACES.force_steps * SPACES.force_channels;
+    for _ in 0..5 {
+        let motion: Vec<f64> = (0..SPACES.motion_dim).map(|_| rng.normal()).collect();
+        let forces: Vec<f64> = (0..f).map(|_| 3.0 * rng.normal()).collect();
+        let (mut a, mut b) = (vec![0.0; 3], vec![0.0; 3]);
+        loaded.act(&motion, &forces, &mut a).unwrap();
+        live.act(&motion, &forces, &mut b).unwrap();
+        assert_eq!(a, b);
+    }
+    let err = loaded
+        .act(&[0.0; 2], &vec![0.0; f], &mut [0.0; 3])
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("motion: expected 5 values, got 2"), "{err}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+fn trainer_params() -> LearnerParams {
+    LearnerParams {
+        warmup_steps: 30,
+        batch_size: 8,
+        replay_capacity: 1000,
+        ..small_params()
+    }
+}
+
+#[test]
+fn a_resumed_training_run_continues_exactly() {
+    let params = trainer_params();
+    let env = || PointMass::new(PointMassParams::default());
+    let dir = temp_dir("trainer");
+    let mut straight = Trainer::new(env(), &params, 9).unwrap();
+    straight.run_episodes(2).unwrap();
+    straight.save(&dir).unwrap();
+    let later = straight.run_episodes(2).unwrap();
+    let mut resumed = Trainer::resume(env(), &params, &dir).unwrap();
+    let again = resumed.run_episodes(2).unwrap();
+    assert_eq!(later, again);
+    assert_eq!(straight.env_steps(), resumed.env_steps());
+    assert_eq!(straight.replay(), resumed.replay());
+    same(straight.learner(), resumed.learner());
+    assert!(
+        straight.learner().updates() > 0,
+        "the run should have updated"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn two_threads_give_bitwise_the_same_updates_as_one() {
+    for algorithm in [Algorithm::Sac, Algorithm::Td3] {
+        let one = LearnerParams {
+            algorithm,
+            ..small_params()
+        };
+        let two = LearnerParams {
+            threads: 2,
+            ..one.clone()
+        };
+        let (mut a, mut b) = (
+            Learner::new(&one, SPACES, 4).unwrap(),
+            Learner::new(&two, SPACES, 4).unwrap(),
+        );
+        run(&mut a, 4, 6);
+        run(&mut b, 4, 6);
+        same(&a, &b);
+    }
+}

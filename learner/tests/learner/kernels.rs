@@ -1,0 +1,169 @@
+//! The numeric kernels against plain loops: strided products, the small-k affine kernel, the
+//! fast tanh, and the generator's known answers.
+
+use learner::Rng;
+use learner::matmul::{MatMut, MatRef, Par, matmul};
+use learner::simd;
+
+use crate::common::normals;
+
+fn naive(a: &[f32], b: &[f32], m: usize, k: usize, n: usize) -> Vec<f64> {
+    let mut c = vec![0.0; m * n];
+    for i in 0..m {
+        for j in 0..n {
+            c[i * n + j] = (0..k)
+                .map(|p| f64::from(a[i * k + p]) * f64::from(b[p * n + j]))
+                .sum();
+        }
+    }
+    c
+}
+
+#[test]
+fn matmul_matches_plain_loops_in_every_layout() {
+    let mut rng = Rng::seed_from(1);
+    for &(m, k, n) in &[
+        (1, 7, 5),
+        (3, 1, 4),
+        (17, 33, 9),
+        (128, 19, 64),
+        (64, 130, 1),
+    ] {
+        let a = normals(&mut rng, m * k);
+        let b = normals(&mut rng, k * n);
+        let want = naive(&a, &b, m, k, n);
+        let at: Vec<f32> = (0..k * m).map(|x| a[(x % m) * k + x / m]).collect();
+        let bt: Vec<f32> = (0..n * k).map(|x| b[(x % k) * n + x / k]).collect();
+        for (a_view, b_view) in [
+            (MatRef::new(&a, m, k), MatRef::new(&b, k, n)),
+            (MatRef::new(&at, k, m).t(), MatRef::new(&bt, n, k).t()),
+        ] {
+            for accumulate in [false, true] {
+                let mut c = vec![1.0f32; m * n];
+                matmul(
+                    MatMut::new(&mut c, m, n),
+                    a_view,
+                    b_view,
+                    accumulate,
+                    Par::SEQ,
+                );
+                for (x, (&got, &w)) in c.iter().zip(&want).enumerate() {
+                    let w = w + if accumulate { 1.0 } else { 0.0 };
+                    assert!(
+                        (f64::from(got) - w).abs() < 1e-4 * (1.0 + w.abs()),
+                        "({m},{k},{n})[{x}]: {got} vs {w}"
+                    );
+                }
+            }
+        }
+    }
+}
+
+#[test]
+#[should_panic(expected = "overruns")]
+fn a_view_past_its_slice_is_refused() {
+    let data = [0.0f32; 10];
+    MatRef::strided(&data, 3, 4, 4, 1);
+}
+
+#[test]
+#[should_panic(expected = "overlaps")]
+fn an_overlapping_mutable_view_is_refused() {
+    let mut data = [0.0f32; 10];
+    MatMut::strided(&mut data, 3, 3, 1, 1);
+}
+
+#[test]
+fn the_batch_minor_affine_kernel_matches_plain_loops() {
+    let mut rng = Rng::seed_from(2);
+    // (rows m, depth k, columns n, row stride of z and out): the LSTM's shapes, a remainder row,
+    // column blocks of 128, 16 and 1, and strided rows.
+    for &(m, k, n, stride) in &[
+        (64, 19, 128, 3200),
+        (16, 64, 128, 128),
+        (5, 3, 150, 150),
+        (3, 8, 7, 20),
+    ] {
+        let w = normals(&mut rng, m * k);
+        let z = normals(&mut rng, (k - 1) * stride + n);
+        let bias = normals(&mut rng, m);
+        let mut out = vec![0.0; (m - 1) * stride + n];
+        simd::affine_cols_major(&mut out, stride, &w, &z, stride, Some(&bias), m, k, n);
+        for r in 0..m {
+            for b in 0..n {
+                let want: f64 = f64::from(bias[r])
+                    + (0..k)
+                        .map(|kk| f64::from(w[r * k + kk]) * f64::from(z[kk * stride + b]))
+                        .sum::<f64>();
+                let got = f64::from(out[r * stride + b]);
+                assert!(
+                    (got - want).abs() < 1e-4 * (1.0 + want.abs()),
+                    "({m},{k},{n})[{r},{b}]: {got} vs {want}"
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn fast_tanh_and_sigmoid_are_accurate() {
+    let mut worst = (0.0f64, 0.0f64);
+    for i in -20_000..=20_000 {
+        let x = i as f32 * 1e-3;
+        let t = f64::from(simd::tanh(x));
+        let want = f64::from(x).tanh();
+        worst.0 = worst.0.max((t - want).abs() / want.abs().max(1e-30));
+        let s = f64::from(simd::sigmoid(x));
+        worst.1 = worst.1.max((s - 1.0 / (1.0 + (-f64::from(x)).exp())).abs());
+    }
+    assert!(worst.0 < 1e-6, "tanh relative error {:.2e}", worst.0);
+    // The shared-division gate activations agree with the separate ones.
+    for i in -300..=300 {
+        let x = i as f32 * 0.05;
+        let (a, b, c, d) = simd::lstm_gates(x, -0.7 * x, 1.3 * x, 0.4 - x);
+        let want = [
+            simd::sigmoid(x),
+            simd::sigmoid(-0.7 * x),
+            simd::tanh(1.3 * x),
+            simd::sigmoid(0.4 - x),
+        ];
+        for (got, w) in [a, b, c, d].into_iter().zip(want) {
+            assert!((got - w).abs() <= 5e-7, "gates at {x}: {got} vs {w}");
+        }
+    }
+    assert!(worst.1 < 2e-7, "sigmoid absolute error {:.2e}", worst.1);
+}
+
+#[test]
+fn xoshiro_gives_the_reference_outputs() {
+    // xoshiro256++ from state {1, 2, 3, 4}: the reference implementation's first outputs.
+    let mut r = Rng::from_state([1, 2, 3, 4]).unwrap();
+    assert_eq!(r.next_u64(), 41943041);
+    assert_eq!(r.next_u64(), 58720359);
+    assert_eq!(r.next_u64(), 3588806011781223);
+    assert!(Rng::from_state([0; 4]).is_none());
+}
+
+#[test]
+fn normal_samples_have_unit_variance_and_below_is_uniform() {
+    let mut r = Rng::seed_from(9);
+    let v = normals(&mut r, 100_001);
+    let mean = v.iter().map(|&x| f64::from(x)).sum::<f64>() / v.len() as f64;
+    let var = v
+        .iter()
+        .map(|&x| (f64::from(x) - mean).powi(2))
+        .sum::<f64>()
+        / v.len() as f64;
+    assert!(
+        mean.abs() < 0.01 && (var - 1.0).abs() < 0.02,
+        "mean {mean}, variance {var}"
+    );
+    let mut counts = [0u32; 7];
+    for _ in 0..70_000 {
+        counts[r.below(7)] += 1;
+    }
+    assert!(
+        counts.iter().all(|&c| (9_500..10_500).contains(&c)),
+        "{counts:?}"
+    );
+}
