@@ -168,17 +168,32 @@ impl<E: Env> Trainer<E> {
     ///
     /// # Errors
     /// Invalid parameters, or the environment's reset failing.
-    pub fn new(
-        mut env: E,
-        params: &LearnerParams,
-        seed: u64,
-    ) -> Result<Self, TrainError<E::Error>> {
+    pub fn new(env: E, params: &LearnerParams, seed: u64) -> Result<Self, TrainError<E::Error>> {
         let spaces = env.spaces();
         let learner = Learner::new(params, spaces, seed)?;
         let rng = Rng::seed_from(seed ^ 0x7EA1_0000_0000_0001);
         let replay = ReplayBuffer::new(params.replay_capacity, spaces);
-        let obs = env.reset(episode_seed(seed, 0)).map_err(TrainError::Env)?;
-        check_obs(&spaces, &obs, 0)?;
+        Self::start(env, params, seed, learner, replay, rng, 0, 0)
+    }
+
+    /// The loop at the start of episode `episodes`, `env_steps` into the run: resets the
+    /// environment with that episode's seed.
+    #[allow(clippy::too_many_arguments)]
+    fn start(
+        mut env: E,
+        params: &LearnerParams,
+        seed: u64,
+        learner: Learner,
+        replay: ReplayBuffer,
+        rng: Rng,
+        env_steps: u64,
+        episodes: u64,
+    ) -> Result<Self, TrainError<E::Error>> {
+        let spaces = env.spaces();
+        let obs = env
+            .reset(episode_seed(seed, episodes))
+            .map_err(TrainError::Env)?;
+        check_obs(&spaces, &obs, env_steps)?;
         let policy = Policy::from_learner(&learner);
         Ok(Self {
             batch: Batch::zeros(params.batch_size, &spaces),
@@ -192,8 +207,8 @@ impl<E: Env> Trainer<E> {
             replay,
             rng,
             obs,
-            env_steps: 0,
-            episodes: 0,
+            env_steps,
+            episodes,
             episode_steps: 0,
             episode_reward: 0.0,
         })
@@ -373,7 +388,7 @@ impl<E: Env> Trainer<E> {
     /// IO and format errors, a checkpoint that does not match `params` or the environment, or
     /// the reset failing.
     pub fn resume(
-        mut env: E,
+        env: E,
         params: &LearnerParams,
         dir: &Path,
     ) -> Result<Self, TrainError<E::Error>> {
@@ -413,28 +428,7 @@ impl<E: Env> Trainer<E> {
             ))
             .into());
         }
-        let obs = env
-            .reset(episode_seed(seed, episodes))
-            .map_err(TrainError::Env)?;
-        check_obs(&spaces, &obs, env_steps)?;
-        let policy = Policy::from_learner(&learner);
-        Ok(Self {
-            batch: Batch::zeros(params.batch_size, &spaces),
-            action: vec![0.0; spaces.action_dim],
-            env,
-            spaces,
-            params: params.clone(),
-            seed,
-            learner,
-            policy,
-            replay,
-            rng,
-            obs,
-            env_steps,
-            episodes,
-            episode_steps: 0,
-            episode_reward: 0.0,
-        })
+        Self::start(env, params, seed, learner, replay, rng, env_steps, episodes)
     }
 }
 
