@@ -134,10 +134,12 @@ pub struct LearnerParams {
 }
 
 impl LearnerParams {
-    /// The `[sac]` section as learner parameters: SAC with the LSTM encoder, TD3 defaults, one
-    /// update per step, one thread. Change `algorithm` and `encoder` for the ablations.
+    /// The `[sac]` section as learner parameters (`sac.algorithm`, `sac.encoder` choose the
+    /// paper's variant), TD3 defaults, one update per step, one thread.
     pub fn from_config(c: &SacConfig) -> Self {
         let SacConfig {
+            algorithm,
+            encoder,
             lstm_hidden,
             force_features,
             actor_hidden,
@@ -156,8 +158,14 @@ impl LearnerParams {
             warmup_steps,
         } = c.clone();
         Self {
-            algorithm: Algorithm::Sac,
-            encoder: EncoderKind::Lstm,
+            algorithm: match algorithm {
+                lac_wire::config::AlgorithmKind::Sac => Algorithm::Sac,
+                lac_wire::config::AlgorithmKind::Td3 => Algorithm::Td3,
+            },
+            encoder: match encoder {
+                lac_wire::config::EncoderKind::Lstm => EncoderKind::Lstm,
+                lac_wire::config::EncoderKind::Last => EncoderKind::LastSample,
+            },
             lstm_hidden,
             force_features,
             actor_hidden,

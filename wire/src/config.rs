@@ -87,12 +87,78 @@ impl Display for KeyList<'_> {
 }
 
 /// Reads, parses and validates the config file at `path`; errors name the path.
+///
+/// A file may start from another: a top-level `extends = "lac.toml"` (relative to the file's
+/// folder) loads that file first and lays this one's keys over it, tables merged key by key and
+/// every other value replaced. That is how `configs/td3.toml` and the other ablations differ from
+/// `configs/lac.toml` in the keys that make them what they are and nothing else.
+///
+/// Errors in a file that extends none keep the line numbers of the file itself; in one that does,
+/// type errors point into the merged text.
 pub fn load(path: &Path) -> Result<Config, ConfigError> {
+    let origin = path.display().to_string();
     let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
         path: path.to_owned(),
         source,
     })?;
-    from_str(&text, &path.display().to_string())
+    if !text
+        .lines()
+        .any(|line| line.trim_start().starts_with("extends"))
+    {
+        return from_str(&text, &origin);
+    }
+    let table = load_table(path, 0)?;
+    from_str(&table.to_string(), &origin)
+}
+
+/// The file at `path` as a TOML table with its `extends` chain resolved.
+fn load_table(path: &Path, depth: usize) -> Result<toml::Table, ConfigError> {
+    const MAX_DEPTH: usize = 8;
+    let origin = path.display().to_string();
+    let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+        path: path.to_owned(),
+        source,
+    })?;
+    let mut table: toml::Table =
+        text.parse()
+            .map_err(|err: toml::de::Error| ConfigError::Parse {
+                origin: origin.clone(),
+                message: err.to_string().trim_end().to_owned(),
+            })?;
+    let Some(base) = table.remove("extends") else {
+        return Ok(table);
+    };
+    let invalid = |reason: String| ConfigError::Invalid {
+        origin: origin.clone(),
+        key: "extends".to_owned(),
+        reason,
+    };
+    let base = base
+        .as_str()
+        .ok_or_else(|| invalid("must be a file name, e.g. \"lac.toml\"".to_owned()))?;
+    if depth >= MAX_DEPTH {
+        return Err(invalid(format!(
+            "= {base:?}: more than {MAX_DEPTH} files extend one another (a cycle?)"
+        )));
+    }
+    let mut merged = load_table(
+        &path.parent().unwrap_or(Path::new(".")).join(base),
+        depth + 1,
+    )?;
+    merge(&mut merged, table);
+    Ok(merged)
+}
+
+/// Lays `over` onto `base`: tables merge key by key, anything else replaces.
+fn merge(base: &mut toml::Table, over: toml::Table) {
+    for (key, value) in over {
+        match (base.get_mut(&key), value) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o),
+            (_, value) => {
+                base.insert(key, value);
+            }
+        }
+    }
 }
 
 /// Parses and validates config `text`; errors name `origin` (a path or any label).
@@ -318,9 +384,33 @@ pub enum Optimizer {
     Adam,
 }
 
+/// The reinforcement-learning algorithm.
+#[derive(Deserialize, Debug, Clone, Copy, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum AlgorithmKind {
+    /// Soft Actor-Critic with automatic entropy tuning (LAC and its SAC ablations).
+    Sac,
+    /// Twin Delayed DDPG on the same networks (the paper's TD3 baseline).
+    Td3,
+}
+
+/// How the force history reaches the networks.
+#[derive(Deserialize, Debug, Clone, Copy, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum EncoderKind {
+    /// An LSTM over the whole history, then a linear layer (LAC).
+    Lstm,
+    /// Only the last force sample (LAC w/o LSTM).
+    Last,
+}
+
 /// `[sac]`: Soft Actor-Critic with an LSTM force encoder (paper IV.C, Table I).
 #[derive(Deserialize, Debug, Clone, PartialEq)]
 pub struct SacConfig {
+    /// The algorithm: `sac` (LAC) or `td3` (the TD3 baseline).
+    pub algorithm: AlgorithmKind,
+    /// The force encoder: `lstm` (LAC) or `last` (LAC w/o LSTM).
+    pub encoder: EncoderKind,
     /// Hidden size of the LSTM over the force sequence (Table I: 16).
     pub lstm_hidden: usize,
     /// Size of the force feature vector after the LSTM (Table I: 3).
@@ -561,6 +651,8 @@ fn check_sim(c: &Check<'_>, sim: &SimConfig, task: &TaskConfig) -> Result<(), Co
 
 fn check_sac(c: &Check<'_>, sac: &SacConfig) -> Result<(), ConfigError> {
     let SacConfig {
+        algorithm: _,
+        encoder: _,
         lstm_hidden,
         force_features,
         ref actor_hidden,
@@ -1005,5 +1097,68 @@ mod tests {
         let err = load(Path::new("/nonexistent/lac.toml")).unwrap_err();
         assert!(matches!(err, ConfigError::Io { .. }));
         assert_eq!(err.to_string(), "cannot read config /nonexistent/lac.toml");
+    }
+
+    #[test]
+    fn every_shipped_config_loads_and_the_ablations_differ_where_they_say() {
+        let dir = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../configs"));
+        let lac = load(&dir.join("lac.toml")).expect("lac.toml");
+        let load_named = |name: &str| load(&dir.join(name)).unwrap_or_else(|e| panic!("{e}"));
+        let td3 = load_named("td3.toml");
+        assert_eq!(td3.sac.algorithm, AlgorithmKind::Td3);
+        assert_eq!(
+            (td3.sac.encoder, &td3.controller),
+            (lac.sac.encoder, &lac.controller)
+        );
+        let sac = load_named("sac.toml");
+        assert_eq!(sac.controller.outer_impedance, OuterImpedanceMode::Off);
+        assert_eq!(sac.sac, lac.sac);
+        let fixed = load_named("lac-fixed-imp.toml");
+        assert_eq!(fixed.controller.outer_impedance, OuterImpedanceMode::Fixed);
+        let no_lstm = load_named("lac-no-lstm.toml");
+        assert_eq!(no_lstm.sac.encoder, EncoderKind::Last);
+        for c in [&td3, &sac, &fixed, &no_lstm] {
+            assert_ne!(c.run.name, lac.run.name);
+            assert_eq!(
+                (&c.task, &c.sim, &c.layout),
+                (&lac.task, &lac.sim, &lac.layout)
+            );
+        }
+    }
+
+    #[test]
+    fn extends_merges_tables_and_names_the_key_of_a_bad_base() {
+        let dir = std::env::temp_dir().join(format!("lac-wire-extends-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("temp dir");
+        let shipped = concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/lac.toml");
+        std::fs::copy(shipped, dir.join("base.toml")).expect("copy");
+        std::fs::write(
+            dir.join("over.toml"),
+            "extends = \"base.toml\"\n[sac]\ngamma = 0.9\n",
+        )
+        .expect("write");
+        let c = load(&dir.join("over.toml")).expect("merged config");
+        assert_eq!(c.sac.gamma, 0.9);
+        assert_eq!(
+            c.sac.batch_size, 128,
+            "the rest of [sac] comes from the base"
+        );
+        // An override is validated like any key.
+        std::fs::write(
+            dir.join("bad.toml"),
+            "extends = \"base.toml\"\n[sac]\ngamma = 2.0\n",
+        )
+        .expect("write");
+        let err = load(&dir.join("bad.toml")).unwrap_err().to_string();
+        assert!(err.contains("`sac.gamma` = 2 is out of range"), "{err}");
+        // A file extending itself is stopped, naming the key.
+        std::fs::write(dir.join("loop.toml"), "extends = \"loop.toml\"\n").expect("write");
+        let err = load(&dir.join("loop.toml")).unwrap_err().to_string();
+        assert!(err.contains("`extends`") && err.contains("cycle"), "{err}");
+        // `extends` is a file name, not anything else.
+        std::fs::write(dir.join("num.toml"), "extends = 3\n").expect("write");
+        let err = load(&dir.join("num.toml")).unwrap_err().to_string();
+        assert!(err.contains("`extends`"), "{err}");
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }
