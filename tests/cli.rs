@@ -327,6 +327,41 @@ fn train_local_learns_checkpoints_and_resumes() {
             .count(),
         1
     );
+    // The checkpoint evaluates on its mean action.
+    let checkpoint = out.join("learner.safetensors");
+    let output = lac(&[
+        "--config",
+        config,
+        "eval",
+        "--checkpoint",
+        checkpoint.to_str().expect("utf-8 path"),
+        "--episodes",
+        "2",
+        "--json",
+    ]);
+    assert_eq!(output.status.code(), Some(0), "{}", stderr(&output));
+    let report: serde_json::Value = serde_json::from_str(&stdout(&output)).expect("JSON");
+    assert_eq!(report["trials"], 2, "{report}");
+}
+
+#[test]
+fn eval_needs_a_policy_or_a_checkpoint_and_names_a_bad_one() {
+    let output = lac(&["eval", "--episodes", "1"]);
+    assert_eq!(output.status.code(), Some(1));
+    assert!(stderr(&output).contains("--policy scripted or --checkpoint FILE"));
+    let output = lac(&[
+        "eval",
+        "--checkpoint",
+        "configs/lac.toml",
+        "--episodes",
+        "1",
+    ]);
+    assert_eq!(output.status.code(), Some(1));
+    assert!(
+        stderr(&output).contains("cannot load the policy in configs/lac.toml"),
+        "{}",
+        stderr(&output)
+    );
 }
 
 #[test]

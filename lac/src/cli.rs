@@ -109,9 +109,12 @@ pub enum BenchTarget {
 /// `lac eval`.
 #[derive(Args, Debug)]
 pub struct EvalArgs {
-    /// The policy to run (trained checkpoints come with the learner, issue 4).
-    #[arg(long, value_enum)]
-    pub policy: EvalPolicy,
+    /// A built-in policy to run.
+    #[arg(long, value_enum, conflicts_with = "checkpoint")]
+    pub policy: Option<EvalPolicy>,
+    /// A trained policy: a learner checkpoint (`learner.safetensors`), run on its mean action.
+    #[arg(long, value_name = "FILE")]
+    pub checkpoint: Option<std::path::PathBuf>,
     /// The test scenario (paper V.B).
     #[arg(long, value_enum, default_value = "nominal")]
     pub scenario: EvalScenario,

@@ -1,5 +1,6 @@
-//! `lac eval`: runs a policy for a fixed set of seeded episodes in a test scenario, on all
-//! cores, and reports successes, maximum contact force and assembly steps.
+//! `lac eval`: runs a policy (the scripted baseline, or a trained checkpoint on its mean action)
+//! for a fixed set of seeded episodes in a test scenario, on all cores, and reports successes,
+//! maximum contact force and assembly steps.
 
 use std::process::ExitCode;
 use std::sync::Mutex;
@@ -13,6 +14,29 @@ use controller::task::{Env, Outcome};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::cli::{EvalArgs, EvalPolicy, EvalScenario};
+
+/// What acts in an evaluation: the scripted baseline or a trained actor (mean action).
+#[derive(Debug, Clone)]
+enum Agent {
+    Scripted(ScriptedPolicy),
+    Trained(Box<learner::Policy>),
+}
+
+impl Agent {
+    fn act(&mut self, obs: &controller::task::Observation, out: &mut Vec<f64>) -> Result<()> {
+        match self {
+            Agent::Scripted(p) => {
+                out.clear();
+                out.extend_from_slice(p.act(obs));
+            }
+            Agent::Trained(p) => {
+                out.resize(p.spaces().action_dim, 0.0);
+                p.act(&obs.motion, &obs.forces, out)?;
+            }
+        }
+        Ok(())
+    }
+}
 use crate::{config_file, print};
 
 /// One episode's result.
@@ -68,8 +92,18 @@ pub fn run(args: &EvalArgs, config: Option<&std::path::Path>) -> Result<ExitCode
             })
             .collect();
     }
-    let policy = match args.policy {
-        EvalPolicy::Scripted => ScriptedPolicy::from_config(&cfg),
+    let (policy, policy_name) = match (&args.checkpoint, args.policy) {
+        (Some(path), _) => (
+            Agent::Trained(Box::new(learner::Policy::load(path).with_context(
+                || format!("cannot load the policy in {}", path.display()),
+            )?)),
+            path.display().to_string(),
+        ),
+        (None, Some(p @ EvalPolicy::Scripted)) => (
+            Agent::Scripted(ScriptedPolicy::from_config(&cfg)),
+            p.name().to_owned(),
+        ),
+        (None, None) => bail!("say what to evaluate: --policy scripted or --checkpoint FILE"),
     };
     let threads = args.threads.unwrap_or_else(|| {
         std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get)
@@ -81,9 +115,19 @@ pub fn run(args: &EvalArgs, config: Option<&std::path::Path>) -> Result<ExitCode
     for (name, scenario) in scenarios {
         let params = EnvParams::from_config(&cfg, scenario);
         let started = Instant::now();
+        if let Agent::Trained(p) = &policy {
+            let (want, have) = (p.spaces(), PegInHoleEnv::new(params.clone()).spaces());
+            if want != have {
+                bail!(
+                    "the checkpoint's policy was trained for {want:?}, this config's task has \
+                     {have:?} (pass the config it was trained with)"
+                );
+            }
+        }
         let episodes = run_episodes(&params, &policy, args, threads, &name)?;
         reports.push(report(
             &name,
+            &policy_name,
             args,
             &episodes,
             started.elapsed().as_secs_f64(),
@@ -92,7 +136,7 @@ pub fn run(args: &EvalArgs, config: Option<&std::path::Path>) -> Result<ExitCode
     let json = if reports.len() == 1 {
         reports.pop().expect("one report")
     } else {
-        serde_json::json!({ "policy": args.policy.name(), "scenarios": reports })
+        serde_json::json!({ "policy": policy_name, "scenarios": reports })
     };
     if args.json {
         print(format_args!("{json}"))?;
@@ -106,7 +150,7 @@ pub fn run(args: &EvalArgs, config: Option<&std::path::Path>) -> Result<ExitCode
 /// environment. Results come back in seed order, whatever the scheduling.
 fn run_episodes(
     params: &EnvParams,
-    policy: &ScriptedPolicy,
+    policy: &Agent,
     args: &EvalArgs,
     threads: usize,
     name: &str,
@@ -124,13 +168,14 @@ fn run_episodes(
             .map(|_| {
                 s.spawn(|| -> Result<()> {
                     let mut env = PegInHoleEnv::new(params.clone());
+                    let mut agent = policy.clone();
                     loop {
                         let i = next.fetch_add(1, Ordering::Relaxed);
                         if i >= args.episodes {
                             return Ok(());
                         }
                         let seed = args.seed + i as u64;
-                        let episode = run_episode(&mut env, policy, seed)
+                        let episode = run_episode(&mut env, &mut agent, seed)
                             .with_context(|| format!("episode with seed {seed}"))?;
                         tracing::debug!(seed, ?episode, "episode done");
                         results.lock().expect("no worker panicked")[i] = Some(episode);
@@ -153,12 +198,14 @@ fn run_episodes(
         .collect())
 }
 
-fn run_episode(env: &mut PegInHoleEnv, policy: &ScriptedPolicy, seed: u64) -> Result<Episode> {
+fn run_episode(env: &mut PegInHoleEnv, agent: &mut Agent, seed: u64) -> Result<Episode> {
     let mut obs = env.reset(seed)?;
     let mut max_force: f64 = 0.0;
     let mut steps = 0;
+    let mut action = Vec::new();
     loop {
-        let (next, info) = env.step(policy.act(&obs))?;
+        agent.act(&obs, &mut action)?;
+        let (next, info) = env.step(&action)?;
         steps += 1;
         max_force = max_force.max(info.max_force);
         if info.terminated || info.truncated {
@@ -172,7 +219,13 @@ fn run_episode(env: &mut PegInHoleEnv, policy: &ScriptedPolicy, seed: u64) -> Re
     }
 }
 
-fn report(name: &str, args: &EvalArgs, episodes: &[Episode], wall_s: f64) -> serde_json::Value {
+fn report(
+    name: &str,
+    policy: &str,
+    args: &EvalArgs,
+    episodes: &[Episode],
+    wall_s: f64,
+) -> serde_json::Value {
     let successes: Vec<&Episode> = episodes
         .iter()
         .filter(|e| e.outcome == Outcome::Success)
@@ -183,7 +236,7 @@ fn report(name: &str, args: &EvalArgs, episodes: &[Episode], wall_s: f64) -> ser
     let (fm, fs) = mean_std(&forces).unwrap_or((f64::NAN, f64::NAN));
     let steps_stats = mean_std(&steps);
     serde_json::json!({
-        "policy": args.policy.name(),
+        "policy": policy,
         "scenario": name,
         "trials": episodes.len(),
         "successes": successes.len(),
