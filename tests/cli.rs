@@ -130,10 +130,11 @@ fn config_check_finds_the_workspace_config_from_elsewhere() {
     assert_eq!(stdout(&output), format!("ok: {}\n", expected.display()));
 }
 
-#[test]
-fn config_check_names_a_misspelt_key() {
-    let scratch = Scratch::new("misspelt");
-    let path = scratch.edited_config("outer_mass =", "outr_mass = [1.0, 1.0, 1.0]");
+/// `lac config check` on the shipped config with one line edited fails with exit code 1 and
+/// exactly the message `message` after the file's path.
+fn assert_config_check_fails(label: &str, edit: (&str, &str), message: &str) {
+    let scratch = Scratch::new(label);
+    let path = scratch.edited_config(edit.0, edit.1);
     let output = lac(&[
         "config",
         "check",
@@ -141,29 +142,28 @@ fn config_check_names_a_misspelt_key() {
         path.to_str().expect("utf-8 path"),
     ]);
     assert_eq!(output.status.code(), Some(1));
-    let expected = format!(
-        "error: {}: unknown key `controller.outr_mass`\n",
-        path.display()
+    assert_eq!(
+        stderr(&output),
+        format!("error: {}: {message}\n", path.display())
     );
-    assert_eq!(stderr(&output), expected);
+}
+
+#[test]
+fn config_check_names_a_misspelt_key() {
+    assert_config_check_fails(
+        "misspelt",
+        ("outer_mass =", "outr_mass = [1.0, 1.0, 1.0]"),
+        "unknown key `controller.outr_mass`",
+    );
 }
 
 #[test]
 fn config_check_names_an_out_of_range_key_and_its_range() {
-    let scratch = Scratch::new("gamma");
-    let path = scratch.edited_config("gamma =", "gamma = 1.5");
-    let output = lac(&[
-        "config",
-        "check",
-        "--config",
-        path.to_str().expect("utf-8 path"),
-    ]);
-    assert_eq!(output.status.code(), Some(1));
-    let expected = format!(
-        "error: {}: `sac.gamma` = 1.5 is out of range: allowed (0, 1)\n",
-        path.display()
+    assert_config_check_fails(
+        "gamma",
+        ("gamma =", "gamma = 1.5"),
+        "`sac.gamma` = 1.5 is out of range: allowed (0, 1)",
     );
-    assert_eq!(stderr(&output), expected);
 }
 
 #[test]

@@ -188,32 +188,16 @@ impl LearnerParams {
         }
     }
 
-    /// Paper Table I, as in `configs/lac.toml` (α's learning rate 3e-4, α from 0.2, 5000 warm-up
-    /// steps).
+    /// Paper Table I: the `[sac]` section of the shipped `configs/lac.toml`, read from the file
+    /// itself at build time so the two cannot drift apart.
+    ///
+    /// # Panics
+    /// Never for the shipped file, which the config's own tests validate.
     pub fn paper() -> Self {
-        Self {
-            algorithm: Algorithm::Sac,
-            encoder: EncoderKind::Lstm,
-            lstm_hidden: 16,
-            force_features: 3,
-            actor_hidden: vec![256, 256],
-            critic_hidden: vec![256, 256],
-            actor_lr: 1e-3,
-            critic_lr: 5e-4,
-            alpha_lr: 3e-4,
-            replay_capacity: 1_000_000,
-            gamma: 0.995,
-            polyak: 0.995,
-            batch_size: 128,
-            max_env_steps: 1_000_000,
-            auto_entropy: true,
-            initial_alpha: 0.2,
-            warmup_steps: 5000,
-            target_entropy: None,
-            td3: Td3Params::default(),
-            updates_per_step: 1,
-            threads: 1,
-        }
+        const SHIPPED: &str = include_str!("../../configs/lac.toml");
+        let cfg = lac_wire::config::from_str(SHIPPED, "configs/lac.toml")
+            .expect("the shipped config is valid");
+        Self::from_config(&cfg.sac)
     }
 
     /// Checks what the learner relies on: positive sizes and rates, γ and the Polyak factor in
