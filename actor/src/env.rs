@@ -34,19 +34,21 @@
 //! channels (the reset observation repeats the settled reading).
 //!
 //! # Reward and termination
-//! [`controller::task::reward`] with the distance from the peg to the goal and `|F_env|` at the
-//! end of the step. A step ends the episode, in this order of precedence: unsafe (`|F_env|` above
-//! `task.f_max`, the arms' two estimates of the peg more than `task.chain_residual_max` apart, or
-//! an internal force above `task.internal_force_max`), checked at every low-level sample, which
-//! stops the step there; success (depth at least `task.insertion_depth`); the time limit
-//! (`task.episode_steps`, truncation).
+//! [`controller::task::reward`] with the distance from the peg to the goal at the start and the
+//! end of the step and `|F_env|` at its end. A step ends the episode, in this order of
+//! precedence: unsafe (`|F_env|` above `task.f_max`, the arms' two estimates of the peg more
+//! than `task.chain_residual_max` apart, or an internal force above `task.internal_force_max`),
+//! checked at every low-level sample, which stops the step there; success (depth at least
+//! `task.insertion_depth`); the time limit (`task.episode_steps`, truncation).
 
 use crate::error::EnvError;
 use crate::params::{MountParams, SceneParams};
 use crate::sim::Scene;
 use controller::double_loop::{DoubleLoop, DoubleLoopParams, Measured};
 use controller::grasp::GraspDecomposition;
-use controller::task::{Env, Observation, Outcome, RewardParams, Spaces, StepInfo, reward};
+use controller::task::{
+    Env, Observation, Outcome, RewardInput, RewardParams, Spaces, StepInfo, reward,
+};
 use lac_wire::config::Config;
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use rand::rngs::StdRng;
@@ -398,6 +400,8 @@ impl Env for PegInHoleEnv {
             .chain()
             .object_from_joints(&episode.measured.q)
             .pose;
+        let prev_distance =
+            (episode.setup.goal.translation.vector - object.translation.vector).norm();
         let lateral = (episode.setup.goal.translation.vector - object.translation.vector).xy();
         episode.descending |= lateral.norm() < p.align_tolerance;
         let target = if episode.descending {
@@ -460,8 +464,11 @@ impl Env for PegInHoleEnv {
             reward: reward(
                 &p.reward,
                 outcome,
-                distance,
-                force,
+                RewardInput {
+                    prev_distance,
+                    distance,
+                    force,
+                },
                 episode.t,
                 p.episode_steps,
             ),

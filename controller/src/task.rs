@@ -81,9 +81,34 @@ pub trait Env {
     fn step(&mut self, action: &[f64]) -> Result<(Observation, StepInfo), Self::Error>;
 }
 
+/// The form of the reward's dense term, paid on every step that does not end the episode by
+/// success or a safety stop.
+///
+/// Eq. 12's literal dense term, `1.05 − tanh(d) − 0.05·tanh(F)`, is positive wherever the peg
+/// is: about +1 per step near the hole. A step that truncates at the time limit bootstraps, so
+/// the critic values "keep going without finishing" at about `1/(1 − γ)` = 200 steps of it,
+/// the same as the success bonus plus the time bonus (at most 200). Measured here: SAC under
+/// that reward learns to stop short of the success depth (it jams the peg sideways in the
+/// bore), and evaluation success falls from the planner's 65-80 % to 0-20 %. The progress form
+/// pays for getting closer instead of for being close, so waiting earns nothing and success is
+/// worth its whole bonus.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum DenseReward {
+    /// Paper Eq. 12: `1.05 − tanh(d/s_d) − w·tanh(|F|/s_F)`.
+    Eq12,
+    /// `k·(tanh(d_prev/s_d) − tanh(d/s_d)) − w·tanh(|F|/s_F)`: the distance term telescopes
+    /// over an episode (at most `k` in all), so only getting closer pays.
+    Progress {
+        /// The weight `k`.
+        weight: f64,
+    },
+}
+
 /// The reward's constants (paper Eq. 12).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RewardParams {
+    /// The form of the dense term.
+    pub dense: DenseReward,
     /// Weight of the contact-force term (0.05 in the paper).
     pub contact_weight: f64,
     /// Length that divides the distance inside tanh, m (the paper's literal form is 1 m).
@@ -98,7 +123,19 @@ pub struct RewardParams {
     pub unsafe_penalty: f64,
 }
 
-/// The reward of paper Eq. 12 for a step ending in `outcome` at high-level step `t` of `t_max`.
+/// The distances and force a step's reward is computed from.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RewardInput {
+    /// Distance from the peg to its fully inserted goal before the step, m.
+    pub prev_distance: f64,
+    /// That distance after the step, m.
+    pub distance: f64,
+    /// `|F_env|` after the step, N.
+    pub force: f64,
+}
+
+/// The reward of paper Eq. 12 (with the dense term `p.dense`) for a step ending in `outcome` at
+/// high-level step `t` of `t_max`.
 ///
 /// Eq. 12 writes `d` for two things. This crate reads the dense term's `d` as the distance from
 /// the peg to its fully inserted goal (so the term keeps improving during insertion) and the
@@ -106,17 +143,22 @@ pub struct RewardParams {
 pub fn reward(
     p: &RewardParams,
     outcome: Outcome,
-    distance: f64,
-    force: f64,
+    input: RewardInput,
     t: usize,
     t_max: usize,
 ) -> f64 {
+    let closeness = |d: f64| (d / p.distance_scale).tanh();
     match outcome {
         Outcome::Success => p.success_bonus + (1.0 - t as f64 / t_max as f64) * p.time_bonus,
         Outcome::ForceLimit | Outcome::ChainViolated => p.unsafe_penalty,
         Outcome::Running | Outcome::TimeLimit => {
-            1.05 - (distance / p.distance_scale).tanh()
-                - p.contact_weight * (force / p.force_scale).tanh()
+            let contact = p.contact_weight * (input.force / p.force_scale).tanh();
+            match p.dense {
+                DenseReward::Eq12 => 1.05 - closeness(input.distance) - contact,
+                DenseReward::Progress { weight } => {
+                    weight * (closeness(input.prev_distance) - closeness(input.distance)) - contact
+                }
+            }
         }
     }
 }
@@ -126,6 +168,7 @@ mod tests {
     use super::*;
 
     const P: RewardParams = RewardParams {
+        dense: DenseReward::Eq12,
         contact_weight: 0.05,
         distance_scale: 1.0,
         force_scale: 1.0,
@@ -134,24 +177,65 @@ mod tests {
         unsafe_penalty: -10.0,
     };
 
+    fn at(prev_distance: f64, distance: f64, force: f64) -> RewardInput {
+        RewardInput {
+            prev_distance,
+            distance,
+            force,
+        }
+    }
+
     #[test]
     fn eq12_dense_term() {
-        let r = reward(&P, Outcome::Running, 0.1, 2.0, 10, 200);
+        let r = reward(&P, Outcome::Running, at(0.5, 0.1, 2.0), 10, 200);
         assert!((r - (1.05 - 0.1f64.tanh() - 0.05 * 2.0f64.tanh())).abs() < 1e-15);
     }
 
     #[test]
     fn eq12_success_grows_as_time_shortens() {
-        let early = reward(&P, Outcome::Success, 0.0, 0.0, 50, 200);
-        let late = reward(&P, Outcome::Success, 0.0, 0.0, 150, 200);
+        let early = reward(&P, Outcome::Success, at(0.0, 0.0, 0.0), 50, 200);
+        let late = reward(&P, Outcome::Success, at(0.0, 0.0, 0.0), 150, 200);
         assert_eq!(early, 175.0);
         assert_eq!(late, 125.0);
     }
 
     #[test]
     fn eq12_unsafe_is_the_penalty() {
-        assert_eq!(reward(&P, Outcome::ForceLimit, 0.0, 99.0, 3, 200), -10.0);
-        assert_eq!(reward(&P, Outcome::ChainViolated, 0.0, 0.0, 3, 200), -10.0);
+        assert_eq!(
+            reward(&P, Outcome::ForceLimit, at(0.0, 0.0, 99.0), 3, 200),
+            -10.0
+        );
+        assert_eq!(
+            reward(&P, Outcome::ChainViolated, at(0.0, 0.0, 0.0), 3, 200),
+            -10.0
+        );
         assert!(Outcome::ForceLimit.is_unsafe() && !Outcome::Success.is_unsafe());
+    }
+
+    #[test]
+    fn progress_pays_for_getting_closer_not_for_waiting() {
+        let p = RewardParams {
+            dense: DenseReward::Progress { weight: 10.0 },
+            distance_scale: 0.05,
+            force_scale: 10.0,
+            ..P
+        };
+        let waiting = reward(&p, Outcome::Running, at(0.01, 0.01, 0.0), 10, 200);
+        assert_eq!(waiting, 0.0);
+        let closer = reward(&p, Outcome::Running, at(0.02, 0.01, 0.0), 10, 200);
+        let back = reward(&p, Outcome::Running, at(0.01, 0.02, 0.0), 11, 200);
+        assert!(closer > 0.0);
+        assert!((closer + back).abs() < 1e-15, "a round trip earns nothing");
+        let pushing = reward(&p, Outcome::Running, at(0.01, 0.01, 10.0), 10, 200);
+        assert!((pushing + 0.05 * 1.0f64.tanh()).abs() < 1e-15);
+        // Success and safety stops do not depend on the dense form.
+        assert_eq!(
+            reward(&p, Outcome::Success, at(0.1, 0.0, 0.0), 50, 200),
+            175.0
+        );
+        assert_eq!(
+            reward(&p, Outcome::ForceLimit, at(0.0, 0.0, 99.0), 3, 200),
+            -10.0
+        );
     }
 }

@@ -263,6 +263,20 @@ pub struct TaskConfig {
     pub distance_scale: f64,
     /// Force dividing |F_env| inside the reward's tanh, N (the paper's literal form: 1).
     pub force_scale: f64,
+    /// The reward's dense term: `eq12` (the paper's literal form) or `progress`.
+    pub dense_reward: DenseRewardForm,
+    /// Weight of the progress form's distance term, no unit.
+    pub progress_weight: f64,
+}
+
+/// The form of the reward's dense term (see `controller::task::DenseReward` for why two).
+#[derive(Deserialize, Debug, Clone, Copy, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum DenseRewardForm {
+    /// Paper Eq. 12: `1.05 − tanh(d/s_d) − w·tanh(|F|/s_F)` every step.
+    Eq12,
+    /// `k·(tanh(d_prev/s_d) − tanh(d/s_d)) − w·tanh(|F|/s_F)`: only getting closer pays.
+    Progress,
 }
 
 /// What the outer impedance loop does: the paper's method and two of its baselines.
@@ -499,6 +513,8 @@ fn check_task(c: &Check<'_>, task: &TaskConfig) -> Result<(), ConfigError> {
         internal_force_max,
         distance_scale,
         force_scale,
+        dense_reward: _,
+        progress_weight,
     } = *task;
     c.range("high_level_hz", high_level_hz, closed(1, 1000))?;
     c.range("low_level_hz", low_level_hz, closed(1, 10_000))?;
@@ -528,7 +544,8 @@ fn check_task(c: &Check<'_>, task: &TaskConfig) -> Result<(), ConfigError> {
         left_open(0.0, 1e4),
     )?;
     c.range("distance_scale", distance_scale, left_open(0.0, 10.0))?;
-    c.range("force_scale", force_scale, left_open(0.0, 1e3))
+    c.range("force_scale", force_scale, left_open(0.0, 1e3))?;
+    c.range("progress_weight", progress_weight, closed(0.0, 1e4))
 }
 
 fn check_layout(c: &Check<'_>, layout: &LayoutConfig) -> Result<(), ConfigError> {
@@ -1117,6 +1134,14 @@ mod tests {
         assert_eq!(fixed.controller.outer_impedance, OuterImpedanceMode::Fixed);
         let no_lstm = load_named("lac-no-lstm.toml");
         assert_eq!(no_lstm.sac.encoder, EncoderKind::Last);
+        assert_eq!(lac.task.dense_reward, DenseRewardForm::Progress);
+        let eq12 = load_named("lac-eq12.toml");
+        assert_eq!(eq12.task.dense_reward, DenseRewardForm::Eq12);
+        assert_eq!(
+            (eq12.task.distance_scale, eq12.task.force_scale),
+            (1.0, 1.0)
+        );
+        assert_eq!((&eq12.sac, &eq12.sim), (&lac.sac, &lac.sim));
         for c in [&td3, &sac, &fixed, &no_lstm] {
             assert_ne!(c.run.name, lac.run.name);
             assert_eq!(

@@ -1,14 +1,14 @@
 //! From the validated config to the controller's own parameter types, converted by hand here so
 //! the controller stays free of serde and of this crate.
 
-use crate::config::{Config, ImpedanceScale, OuterImpedanceMode};
+use crate::config::{Config, DenseRewardForm, ImpedanceScale, OuterImpedanceMode};
 use controller::action::{self, ActionMap, Bounds, OuterImpedance};
 use controller::double_loop::DoubleLoopParams;
 use controller::grasp::ObjectModel;
 use controller::impedance::ImpedanceParams;
 use controller::layout::DualArmLayout;
 use controller::planner::PlannerParams;
-use controller::task::RewardParams;
+use controller::task::{DenseReward, RewardParams};
 use nalgebra::{Vector3, Vector6};
 
 /// The arms' layout: `[layout]`, with the grasp radius the peg's radius.
@@ -87,6 +87,12 @@ pub fn double_loop_params(cfg: &Config) -> DoubleLoopParams {
 pub fn reward_params(cfg: &Config) -> RewardParams {
     let t = &cfg.task;
     RewardParams {
+        dense: match t.dense_reward {
+            DenseRewardForm::Eq12 => DenseReward::Eq12,
+            DenseRewardForm::Progress => DenseReward::Progress {
+                weight: t.progress_weight,
+            },
+        },
         contact_weight: t.contact_weight,
         distance_scale: t.distance_scale,
         force_scale: t.force_scale,
