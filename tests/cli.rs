@@ -5,14 +5,10 @@ use std::process::{Command, Output};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 /// Each subcommand not built yet and the one line it prints.
-const NOT_BUILT: [(&str, &str); 11] = [
-    ("train", "issues 4 and 5: learner, distributed training"),
-    ("learner", "issue 5: distributed training"),
-    ("actor", "issue 5: distributed training"),
+const NOT_BUILT: [(&str, &str); 7] = [
     ("dashboard", "issue 7: dashboard"),
     ("report", "issue 6: recordings and reports"),
     ("replay", "issue 6: recordings and reports"),
-    ("bench transport", "issue 5: distributed training"),
     ("bench bridge", "issue 8: robot bridge"),
     ("bridge", "issue 8: robot bridge"),
     ("ur-sim", "issue 8: robot bridge"),
@@ -105,7 +101,7 @@ fn help_lists_every_subcommand() {
     let top_level = NOT_BUILT
         .iter()
         .map(|(name, _)| name.split(' ').next().unwrap_or(name));
-    for name in top_level.chain(["config"]) {
+    for name in top_level.chain(["config", "train", "learner", "actor", "eval"]) {
         assert!(
             help.lines()
                 .any(|line| line.trim_start().starts_with(&format!("{name} "))),
@@ -192,11 +188,11 @@ fn not_built_subcommands_exit_2_with_one_line() {
 
 #[test]
 fn not_built_subcommands_take_any_arguments() {
-    let output = lac(&["train", "--machines", "a,b", "-x", "3"]);
+    let output = lac(&["dashboard", "--machines", "a,b", "-x", "3"]);
     assert_eq!(output.status.code(), Some(2));
     assert_eq!(
         stderr(&output),
-        "error: `lac train` is not built yet (issues 4 and 5: learner, distributed training)\n"
+        "error: `lac dashboard` is not built yet (issue 7: dashboard)\n"
     );
 }
 
@@ -376,4 +372,41 @@ fn bench_learner_prints_the_update_rate() {
         report["ratio"].is_number() || report["torch_skipped"].is_string(),
         "{report}"
     );
+}
+
+#[test]
+fn bench_transport_prints_its_figures() {
+    let output = lac(&["bench", "transport", "--json", "--seconds", "0.5"]);
+    assert_eq!(output.status.code(), Some(0), "{}", stderr(&output));
+    let out = stdout(&output);
+    assert_eq!(out.lines().count(), 1, "one line of JSON: {out}");
+    let report: serde_json::Value = serde_json::from_str(&out).expect("one JSON object");
+    let number = |key: &str| {
+        let value = report[key]
+            .as_f64()
+            .unwrap_or_else(|| panic!("{key} is a number: {report}"));
+        assert!(value.is_finite() && value > 0.0, "{key} = {value}");
+        value
+    };
+    for key in [
+        "transitions_per_s",
+        "codec_transitions_per_s",
+        "transport_over_codec",
+        "target_transitions_per_s",
+        "weights_latency_ms_p50",
+        "weights_latency_ms_p99",
+        "env_steps_per_s_1_actor",
+        "env_steps_per_s_2_actors",
+        "actors_scaling",
+        "cores",
+    ] {
+        number(key);
+    }
+    assert_eq!(number("target_transitions_per_s"), 50_000.0);
+    assert!(number("weights_latency_ms_p50") <= number("weights_latency_ms_p99"));
+    assert!(number("weights_bytes") > 100_000.0, "{report}");
+    assert!(number("weights_rounds") >= 100.0, "{report}");
+    let ratio = number("env_steps_per_s_2_actors") / number("env_steps_per_s_1_actor");
+    assert!((number("actors_scaling") - ratio).abs() < 1e-9, "{report}");
+    assert!(report["transitions_target_met"].is_boolean(), "{report}");
 }

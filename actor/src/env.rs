@@ -29,6 +29,12 @@
 //! | 30-32 | the fully inserted goal's position minus the peg's (m) |
 //! | 33-35 | the environment's force on the peg, `F_env` (N) |
 //! | 36 | the insertion depth (m) |
+//! | 37 | the time: high-level steps taken over `task.episode_steps` (0 to 1) |
+//!
+//! The time is there because the reward depends on it (the success bonus shrinks as the
+//! episode goes on): without it the task is not Markov, and a critic cannot tell that waiting
+//! costs bonus. Measured: without it SAC learned to hold the peg beside the hole's axis (so the
+//! planner never starts the insertion) until the time limit.
 //!
 //! The force history is `F_env` at each of the step's 25 low-level samples, oldest first, 3
 //! channels (the reset observation repeats the settled reading).
@@ -38,13 +44,15 @@
 //! end of the step and `|F_env|` at its end. A step ends the episode, in this order of
 //! precedence: unsafe (`|F_env|` above `task.f_max`, the arms' two estimates of the peg more
 //! than `task.chain_residual_max` apart, or an internal force above `task.internal_force_max`),
-//! checked at every low-level sample, which stops the step there; success (depth at least
+//! checked at every low-level sample, which stops the step there, or a demanded pose the arms'
+//! inverse kinematics cannot reach (`Unreachable`); success (depth at least
 //! `task.insertion_depth`); the time limit (`task.episode_steps`, truncation).
 
 use crate::error::EnvError;
 use crate::params::{MountParams, SceneParams};
 use crate::sim::Scene;
 use controller::double_loop::{DoubleLoop, DoubleLoopParams, Measured};
+use controller::error::ControlError;
 use controller::grasp::GraspDecomposition;
 use controller::task::{
     Env, Observation, Outcome, RewardInput, RewardParams, Spaces, StepInfo, reward,
@@ -55,7 +63,7 @@ use rand::rngs::StdRng;
 use rand::{Rng, RngExt, SeedableRng};
 
 /// Entries of the motion state (see the module docs for the layout).
-pub const MOTION_DIM: usize = 37;
+pub const MOTION_DIM: usize = 38;
 
 /// Force channels per low-level sample: `F_env` along x, y, z.
 pub const FORCE_CHANNELS: usize = 3;
@@ -286,7 +294,7 @@ impl PegInHoleEnv {
 }
 
 /// The observation of `episode` with force history `forces`.
-fn observe(episode: &Episode, forces: Vec<f64>) -> Observation {
+fn observe(episode: &Episode, forces: Vec<f64>, episode_steps: usize) -> Observation {
     let chain = episode.scene.chain();
     let m = &episode.measured;
     let qd = episode.scene.joint_velocities();
@@ -307,6 +315,7 @@ fn observe(episode: &Episode, forces: Vec<f64>) -> Observation {
     motion.extend_from_slice(error.as_slice());
     motion.extend_from_slice(m.env.force.as_slice());
     motion.push(episode.scene.depth());
+    motion.push(episode.t as f64 / episode_steps as f64);
     debug_assert_eq!(motion.len(), MOTION_DIM);
     for (x, scale) in motion.iter_mut().zip(MOTION_SCALE) {
         *x *= scale;
@@ -382,7 +391,7 @@ impl Env for PegInHoleEnv {
         let forces = (0..p.control.substeps)
             .flat_map(|_| sample.iter().copied())
             .collect();
-        let obs = observe(&episode, forces);
+        let obs = observe(&episode, forces, p.episode_steps);
         self.episode = Some(episode);
         Ok(obs)
     }
@@ -419,7 +428,17 @@ impl Env for PegInHoleEnv {
         let mut max_force: f64 = 0.0;
         let mut unsafe_outcome = None;
         for _ in 0..n {
-            let out = episode.control.step(&episode.measured)?;
+            // The pose the policy drove the object to is beyond the arms: a safety stop, the
+            // arms keep their last targets.
+            let out = match episode.control.step(&episode.measured) {
+                Ok(out) => out,
+                Err(ControlError::Ik { arm, source }) => {
+                    tracing::debug!("arm {arm}: {source}: the episode ends");
+                    unsafe_outcome = Some(Outcome::Unreachable);
+                    break;
+                }
+                Err(e) => return Err(e.into()),
+            };
             episode.scene.set_joint_targets(&out.q_target)?;
             episode.scene.step()?;
             episode.measured = episode.scene.measure();
@@ -435,7 +454,11 @@ impl Env for PegInHoleEnv {
                 break;
             }
         }
-        // A safety stop ends the step early: the history repeats its last sample.
+        // A safety stop ends the step early: the history repeats its last sample (the last
+        // measurement when the stop came before the first physics step).
+        if forces.is_empty() {
+            forces.extend_from_slice(episode.measured.env.force.as_slice());
+        }
         while forces.len() < n * FORCE_CHANNELS {
             let last = forces.len() - FORCE_CHANNELS;
             forces.extend_from_within(last..last + FORCE_CHANNELS);
@@ -474,7 +497,10 @@ impl Env for PegInHoleEnv {
             ),
             terminated: matches!(
                 outcome,
-                Outcome::Success | Outcome::ForceLimit | Outcome::ChainViolated
+                Outcome::Success
+                    | Outcome::ForceLimit
+                    | Outcome::ChainViolated
+                    | Outcome::Unreachable
             ),
             truncated: outcome == Outcome::TimeLimit,
             outcome,
@@ -482,6 +508,6 @@ impl Env for PegInHoleEnv {
             depth,
             clipped,
         };
-        Ok((observe(episode, forces), info))
+        Ok((observe(episode, forces, p.episode_steps), info))
     }
 }

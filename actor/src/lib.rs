@@ -41,6 +41,7 @@ mod hole;
 pub mod params;
 pub mod scripted;
 pub mod sensors;
+pub mod service;
 pub mod sim;
 
 pub use error::{EnvError, SimError};

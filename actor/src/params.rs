@@ -70,6 +70,12 @@ pub struct HoleParams {
     pub wall: f64,
     /// Thickness of the bottom plate, m.
     pub bottom: f64,
+    /// Half-width of the square face around the mouth, m: the workpiece's top surface, a
+    /// 10 mm plate level with the mouth, out from the wall to this distance from the axis.
+    /// Without it a policy learned to lower the peg beside the block, where nothing stopped it
+    /// and the distance to the goal still shrank. (Thickening the wall instead changes the rim
+    /// contact: the 36 cuboids grow wider and a 1 mm-off landing on the rim reached 120 N.)
+    pub face: f64,
     /// Wall segments around the bore.
     pub segments: usize,
     /// Mass of the block, kg (its weight is carried by the mount and not simulated).
@@ -77,13 +83,14 @@ pub struct HoleParams {
 }
 
 impl HoleParams {
-    /// Wall 10 mm, bottom 10 mm, 36 segments (clearance true to 0.08 mm for a 21 mm bore),
-    /// 1 kg, with the given clearance and depth.
+    /// Wall 10 mm, bottom 10 mm, 36 segments (clearance true to 0.08 mm for a 21 mm bore), a
+    /// face 100 mm out from the axis, 1 kg, with the given clearance and depth.
     pub fn new(clearance: f64, depth: f64) -> Self {
         Self {
             clearance,
             depth,
             wall: 0.01,
+            face: 0.1,
             bottom: 0.01,
             segments: 36,
             mass: 1.0,

@@ -346,13 +346,20 @@ impl Scene {
         &self.hole_nominal
     }
 
-    /// How far the peg's tip is below the hole's mouth along the bore's axis, m; 0 above it.
+    /// How far the peg's tip is below the hole's mouth along the bore's axis, m; 0 above it,
+    /// and 0 when the tip's centre is farther from the axis than the bore's radius (beside the
+    /// bore, not in it).
     pub fn depth(&self) -> f64 {
         let hole = self.hole_pose();
         let axis = hole.rotation * Vector3::z();
-        (hole.translation.vector - self.tip_position())
-            .dot(&axis)
-            .max(0.0)
+        let below = hole.translation.vector - self.tip_position();
+        let along = below.dot(&axis);
+        let across = (below - axis * along).norm();
+        if across > self.params.hole.bore_radius(self.params.peg.radius) {
+            0.0
+        } else {
+            along.max(0.0)
+        }
     }
 
     /// How far the lowest point of the peg's lower face is below the bore's bottom, m

@@ -83,6 +83,9 @@ fn spaces_match_the_observations() {
         let error = next.motion[30 + axis] / MOTION_SCALE[30 + axis];
         assert!((error - (goal[axis] - peg)).abs() < 1e-12);
     }
+    // The last entry is the time: one step of the episode's 200 taken.
+    assert_eq!(obs.motion[MOTION_DIM - 1], 0.0);
+    assert_eq!(next.motion[MOTION_DIM - 1], 1.0 / 200.0);
     // Forces come in 10 N: the peg's own F_env entry matches the last history sample.
     let last = &next.forces[next.forces.len() - FORCE_CHANNELS..];
     for axis in 0..3 {
@@ -237,4 +240,37 @@ fn peg_feels_no_force_while_above_the_rim() {
             }
         }
     }
+}
+
+#[test]
+fn a_pose_beyond_the_arms_ends_the_episode_as_a_safety_stop() {
+    // A hole over arm 0's base: the planner drives the object out of the arms' reach, which
+    // ends the episode as a safety stop (a learned policy once ended a whole training run this
+    // way, with an inverse-kinematics error).
+    let mut params = EnvParams::from_config(&config(), Scenario::NOMINAL);
+    params.target_box = nalgebra::Vector3::new(2.0, 0.0, 0.0);
+    let mut env = PegInHoleEnv::new(params);
+    let seed = (0..)
+        .find(|&seed| {
+            env.reset(seed).expect("reset");
+            env.setup().expect("an episode").goal.translation.x < -0.6
+        })
+        .expect("a far target is drawn");
+    env.reset(seed).expect("reset");
+    let zero = vec![0.0; 9];
+    let mut last = None;
+    for _ in 0..200 {
+        let (obs, info) = env.step(&zero).expect("a step, not an error");
+        assert!(obs.motion.iter().chain(&obs.forces).all(|x| x.is_finite()));
+        last = Some(info);
+        if info.terminated || info.truncated {
+            break;
+        }
+    }
+    let last = last.expect("a step");
+    println!("hole out of reach: {:?}", last.outcome);
+    assert_eq!(last.outcome, Outcome::Unreachable);
+    assert!(last.terminated && last.outcome.is_unsafe());
+    assert_eq!(last.reward, env.params().reward.unsafe_penalty);
+    assert!(env.step(&zero).is_err(), "the episode is over");
 }

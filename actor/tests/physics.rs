@@ -1,6 +1,6 @@
 //! Physics tests of the rapier scene: static loads, the hole's mount, contact stiffness, the
-//! closed chain's drift, an offset insertion and determinism. Each prints the figure it checks
-//! (`cargo test -p actor --test physics -- --nocapture`).
+//! closed chain's drift, an offset insertion, the face around the hole and determinism. Each
+//! prints the figure it checks (`cargo test -p actor --test physics -- --nocapture`).
 
 use actor::params::{HoleParams, MountParams, SceneParams};
 use actor::sim::Scene;
@@ -355,6 +355,34 @@ fn offset_insertion_goes_in_without_jamming() {
     );
     assert!(depth > 0.034, "the peg stopped at {depth} m");
     assert!(max_force < 5.0, "the peg jammed at {max_force} N");
+}
+
+#[test]
+fn a_peg_beside_the_bore_lands_on_the_face_and_counts_no_depth() {
+    let p = params();
+    let mut rig = Rig::nominal(&p);
+    // 60 mm off the axis: past the 31 mm wall, over the 100 mm face.
+    rig.move_to(Vector3::new(0.06, 0.0, START[2]), 0.1);
+    let dt = p.dt;
+    let mut force = 0.0;
+    while force < 20.0 && rig.scene.tip_position().z > MOUTH[2] - 0.03 {
+        rig.target.translation.vector.z -= 0.02 * dt;
+        rig.step();
+        force = rig.scene.env_wrench().force.norm();
+    }
+    let tip = rig.scene.tip_position();
+    println!(
+        "beside the bore: stopped with the tip {:.2} mm above the mouth at {force:.1} N, depth {} m",
+        (tip.z - MOUTH[2]) * 1e3,
+        rig.scene.depth()
+    );
+    assert!(force >= 20.0, "nothing stopped the peg");
+    assert!(
+        (tip.z - MOUTH[2]).abs() < 0.002,
+        "the face is level with the mouth; the tip stopped at {} m",
+        tip.z - MOUTH[2]
+    );
+    assert_eq!(rig.scene.depth(), 0.0);
 }
 
 #[test]

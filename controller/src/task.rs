@@ -38,12 +38,18 @@ pub enum Outcome {
     ChainViolated,
     /// The step budget ran out.
     TimeLimit,
+    /// The controller could not command the arms: the demanded pose is out of reach, at a
+    /// singularity or beyond the joint limits. A safety stop: nothing was sent to the arms.
+    Unreachable,
 }
 
 impl Outcome {
     /// True for the terminal outcomes that end an episode as a failure of safety.
     pub fn is_unsafe(self) -> bool {
-        matches!(self, Outcome::ForceLimit | Outcome::ChainViolated)
+        matches!(
+            self,
+            Outcome::ForceLimit | Outcome::ChainViolated | Outcome::Unreachable
+        )
     }
 }
 
@@ -150,7 +156,7 @@ pub fn reward(
     let closeness = |d: f64| (d / p.distance_scale).tanh();
     match outcome {
         Outcome::Success => p.success_bonus + (1.0 - t as f64 / t_max as f64) * p.time_bonus,
-        Outcome::ForceLimit | Outcome::ChainViolated => p.unsafe_penalty,
+        Outcome::ForceLimit | Outcome::ChainViolated | Outcome::Unreachable => p.unsafe_penalty,
         Outcome::Running | Outcome::TimeLimit => {
             let contact = p.contact_weight * (input.force / p.force_scale).tanh();
             match p.dense {

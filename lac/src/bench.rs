@@ -24,11 +24,7 @@ pub fn run(args: &BenchArgs, config: Option<&std::path::Path>) -> Result<ExitCod
         BenchTarget::Controller => controller(args, config),
         BenchTarget::Env => env(args, config),
         BenchTarget::Learner => learner(args, config),
-        BenchTarget::Transport => not_built(
-            "bench transport",
-            "issue 5: distributed training",
-            pending(),
-        ),
+        BenchTarget::Transport => crate::bench_transport::run(args, config),
         BenchTarget::Bridge => not_built("bench bridge", "issue 8: robot bridge", pending()),
     }
 }
@@ -222,6 +218,8 @@ fn learner(args: &BenchArgs, config: Option<&std::path::Path>) -> Result<ExitCod
     let cfg = lac_wire::config::load(&path)?;
     let mut params = learner::LearnerParams::from_config(&cfg.sac);
     params.threads = args.threads.unwrap_or(1);
+    // Every measured update is a whole one: no critic-only burn-in updates.
+    params.critic_burn_in = 0;
     let spaces = PegInHoleEnv::new(EnvParams::from_config(&cfg, Scenario::NOMINAL)).spaces();
     let seconds = args.seconds.unwrap_or(10.0);
     let comparison = learner::bench::compare(&params, spaces, seconds)?;

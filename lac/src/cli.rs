@@ -25,12 +25,13 @@ pub struct Cli {
 /// The subcommands.
 #[derive(Subcommand, Debug)]
 pub enum Command {
-    /// Train a policy (`--local`: one process, no transport; distributed is not built yet)
+    /// Train a policy: the learner and actor processes over Zenoh on loopback (`--local`: one
+    /// process, no transport)
     Train(TrainArgs),
-    /// Run the learner process (not built yet)
-    Learner(Pending),
-    /// Run one simulation actor process (not built yet)
-    Actor(Pending),
+    /// Run the learner process: the Zenoh router (or a client of one), training, weights
+    Learner(LearnerArgs),
+    /// Run one simulation actor process, a client of the learner's router
+    Actor(ActorArgs),
     /// Serve the live dashboard (not built yet)
     Dashboard(Pending),
     /// Evaluate a policy in simulation on a fixed set of seeded episodes
@@ -83,7 +84,8 @@ pub struct BenchArgs {
     /// steps (env, default 2000).
     #[arg(long)]
     pub steps: Option<usize>,
-    /// Seconds to time (learner, default 10).
+    /// Seconds to time: the update rate (learner, default 10), or each rate and baseline
+    /// (transport, default 5, the whole bench then taking 20-30 s).
     #[arg(long)]
     pub seconds: Option<f64>,
     /// Threads for the learner's update (learner, default 1).
@@ -100,7 +102,7 @@ pub enum BenchTarget {
     Env,
     /// LAC updates per second, beside PyTorch on the identical update when torch is found.
     Learner,
-    /// Transport throughput and latency (not built yet: issue 5).
+    /// Transport throughput and latency.
     Transport,
     /// The bridge's control-period jitter (not built yet: issue 8).
     Bridge,
@@ -197,7 +199,89 @@ pub struct TrainArgs {
     /// Seed of the evaluation seed set (the same set at every evaluation).
     #[arg(long, default_value_t = 1_000_000)]
     pub eval_seed: u64,
-    /// Arguments of the distributed trainer to come (issue 5).
-    #[arg(trailing_var_arg = true, allow_hyphen_values = true, hide = true)]
-    pub rest: Vec<String>,
+    /// Actor processes of the distributed trainer [default: the cores left after the
+    /// learner's, at least 1].
+    #[arg(long)]
+    pub actors: Option<u32>,
+    /// Where the learner's router listens (distributed trainer).
+    #[arg(long, default_value = DEFAULT_ENDPOINT)]
+    pub listen: String,
+}
+
+/// The learner's router on one machine: loopback, Zenoh's usual port.
+pub const DEFAULT_ENDPOINT: &str = "tcp/127.0.0.1:7447";
+
+/// How a process opens Zenoh: a config file and endpoint overrides (as zenoh's examples do).
+#[derive(Args, Debug, Clone)]
+pub struct ZenohArgs {
+    /// A Zenoh config file (JSON5; see configs/zenoh/) [default: none, the built-in loopback
+    /// settings]
+    #[arg(long, value_name = "FILE")]
+    pub zenoh_config: Option<PathBuf>,
+    /// Exit when the process with this id is gone (what `lac train` gives its children, so
+    /// none outlives it).
+    #[arg(long, hide = true)]
+    pub parent_pid: Option<u32>,
+}
+
+/// `lac learner`.
+#[derive(Args, Debug)]
+pub struct LearnerArgs {
+    /// Listen as the router on this endpoint [default: tcp/127.0.0.1:7447 unless --connect].
+    #[arg(long)]
+    pub listen: Option<String>,
+    /// Be a client of an external router at this endpoint instead of the router.
+    #[arg(long, conflicts_with = "listen")]
+    pub connect: Option<String>,
+    /// Environment steps (inserted transitions) to train for [default: sac.max_env_steps].
+    #[arg(long)]
+    pub steps: Option<u64>,
+    /// Run seed [default: run.seed].
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Run directory for checkpoints and curves [default: runs/<run.name>/seed-<seed>]; a
+    /// checkpoint there is resumed.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Evaluate the deterministic policy every this many inserted transitions (0: never).
+    #[arg(long, default_value_t = 5_000)]
+    pub eval_every: u64,
+    /// Evaluation episodes.
+    #[arg(long, default_value_t = 20)]
+    pub eval_episodes: usize,
+    /// Seed of the evaluation seed set.
+    #[arg(long, default_value_t = 1_000_000)]
+    pub eval_seed: u64,
+    /// Updates between weight broadcasts.
+    #[arg(long, default_value_t = 100)]
+    pub weights_every: u64,
+    /// Seconds between checkpoints.
+    #[arg(long, default_value_t = 60.0)]
+    pub checkpoint_every: f64,
+    /// Zenoh settings.
+    #[command(flatten)]
+    pub zenoh: ZenohArgs,
+}
+
+/// `lac actor`.
+#[derive(Args, Debug)]
+pub struct ActorArgs {
+    /// This actor's id (its episodes derive from the run seed and it).
+    #[arg(long, default_value_t = 0)]
+    pub id: u32,
+    /// The learner's router.
+    #[arg(long, default_value = DEFAULT_ENDPOINT)]
+    pub connect: String,
+    /// Run seed [default: run.seed].
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Stop after this many episodes [default: when the learner says so].
+    #[arg(long)]
+    pub episodes: Option<u64>,
+    /// Most transitions per published batch.
+    #[arg(long, default_value_t = 50)]
+    pub batch_len: usize,
+    /// Zenoh settings.
+    #[command(flatten)]
+    pub zenoh: ZenohArgs,
 }

@@ -248,6 +248,7 @@ fn report(
             "success": count(Outcome::Success),
             "force_limit": count(Outcome::ForceLimit),
             "chain_violated": count(Outcome::ChainViolated),
+            "unreachable": count(Outcome::Unreachable),
             "time_limit": count(Outcome::TimeLimit),
         },
         "first_seed": args.seed,

@@ -4,8 +4,10 @@
 //! (printed as `error: ...`), 2 for a subcommand that is not built yet.
 
 mod bench;
+mod bench_transport;
 mod cli;
 mod config_file;
+mod distributed;
 mod eval;
 mod logging;
 mod train;
@@ -37,8 +39,8 @@ fn run() -> Result<ExitCode> {
         // Where each subcommand still to come will be built. An issue that builds one replaces
         // its arm here with the real call.
         Command::Train(args) => train::run(&args, cli.config.as_deref()),
-        Command::Learner(p) => not_built("learner", "issue 5: distributed training", p),
-        Command::Actor(p) => not_built("actor", "issue 5: distributed training", p),
+        Command::Learner(args) => distributed::learner(&args, cli.config.as_deref()),
+        Command::Actor(args) => distributed::actor(&args, cli.config.as_deref()),
         Command::Dashboard(p) => not_built("dashboard", "issue 7: dashboard", p),
         Command::Eval(args) => eval::run(&args, cli.config.as_deref()),
         Command::Report(p) => not_built("report", "issue 6: recordings and reports", p),

@@ -16,16 +16,12 @@ use learner::train::learner_file;
 use learner::{LearnerParams, Policy, Trainer, evaluate};
 
 use crate::cli::TrainArgs;
-use crate::{Pending, config_file, not_built, print};
+use crate::{config_file, print};
 
 /// Runs `lac train`.
 pub fn run(args: &TrainArgs, config: Option<&Path>) -> Result<ExitCode> {
     if !args.local {
-        return not_built(
-            "train",
-            "issues 4 and 5: learner, distributed training",
-            Pending { args: Vec::new() },
-        );
+        return crate::distributed::train(args, config);
     }
     let path = config_file::locate(config)?;
     let cfg = lac_wire::config::load(&path)?;

@@ -27,6 +27,8 @@ use crate::rng::Rng;
 
 /// The `format` metadata entry of learner checkpoints.
 pub const LEARNER_FORMAT: &str = "lac-learner/1";
+/// The `format` metadata entry of policy files: the actor alone, as weights messages carry it.
+pub const POLICY_FORMAT: &str = "lac-policy/1";
 /// The `format` metadata entry of replay files.
 pub const REPLAY_FORMAT: &str = "lac-replay/1";
 
@@ -97,6 +99,11 @@ impl Reader {
             path: path.to_owned(),
             source,
         })?;
+        Self::from_bytes(path, bytes)
+    }
+
+    /// `bytes` as a safetensors file; `path` names it in errors.
+    fn from_bytes(path: &Path, bytes: Vec<u8>) -> Result<Self, CheckpointError> {
         let st_err = |source| CheckpointError::Safetensors {
             path: path.to_owned(),
             source,
@@ -389,6 +396,54 @@ fn parse_widths(file: &Reader, key: &str) -> Result<Vec<usize>, CheckpointError>
 pub(crate) fn read_actor(path: &Path) -> Result<ActorFile, CheckpointError> {
     let file = Reader::open(path)?;
     file.expect("format", LEARNER_FORMAT)?;
+    actor_of(&file)
+}
+
+/// Reads a policy file ([`POLICY_FORMAT`]) held in memory; `label` names it in errors. Every
+/// weight must be finite.
+pub(crate) fn read_policy_bytes(label: &str, bytes: Vec<u8>) -> Result<ActorFile, CheckpointError> {
+    let file = Reader::from_bytes(Path::new(label), bytes)?;
+    file.expect("format", POLICY_FORMAT)?;
+    let actor = actor_of(&file)?;
+    match first_non_finite(&actor.store) {
+        Some(parameter) => Err(file.format_error(format!("`{parameter}` is not finite"))),
+        None => Ok(actor),
+    }
+}
+
+/// The name of the first parameter of `store` holding NaN or infinity.
+fn first_non_finite(store: &ParamStore) -> Option<String> {
+    store
+        .infos()
+        .iter()
+        .find(|info| info.slot.of(store.data()).iter().any(|v| !v.is_finite()))
+        .map(|info| info.name.clone())
+}
+
+/// A policy file in memory: the actor's tensors (`actor.*`) and the architecture metadata of
+/// a learner checkpoint, format [`POLICY_FORMAT`].
+pub(crate) fn policy_bytes(
+    store: &ParamStore,
+    arch: &BTreeMap<String, String>,
+) -> Result<Vec<u8>, CheckpointError> {
+    if let Some(parameter) = first_non_finite(store) {
+        return Err(CheckpointError::NonFinite {
+            path: PathBuf::from("<policy>"),
+            parameter,
+        });
+    }
+    let mut tensors = Vec::new();
+    store_tensors(store, &mut tensors);
+    let mut meta: HashMap<String, String> = arch.clone().into_iter().collect();
+    meta.insert("format".into(), POLICY_FORMAT.into());
+    safetensors::serialize(tensors, Some(meta)).map_err(|source| CheckpointError::Safetensors {
+        path: PathBuf::from("<policy>"),
+        source,
+    })
+}
+
+/// Builds the actor a checkpoint or policy file describes and reads its weights.
+fn actor_of(file: &Reader) -> Result<ActorFile, CheckpointError> {
     let usize_of = |key: &str| file.meta_u64(key).map(|v| v as usize);
     let spaces = Spaces {
         motion_dim: usize_of("motion_dim")?,
@@ -405,8 +460,8 @@ pub(crate) fn read_actor(path: &Path) -> Result<ActorFile, CheckpointError> {
         encoder,
         lstm_hidden: usize_of("lstm_hidden")?,
         force_features: usize_of("force_features")?,
-        actor_hidden: parse_widths(&file, "actor_hidden")?,
-        critic_hidden: parse_widths(&file, "critic_hidden")?,
+        actor_hidden: parse_widths(file, "actor_hidden")?,
+        critic_hidden: parse_widths(file, "critic_hidden")?,
         ..LearnerParams::paper()
     };
     let mut store = ParamStore::new();

@@ -120,8 +120,15 @@ pub struct LearnerParams {
     pub auto_entropy: bool,
     /// Starting α.
     pub initial_alpha: f64,
-    /// Environment steps with uniform random actions before learning starts.
+    /// Environment steps with random actions before learning starts.
     pub warmup_steps: u64,
+    /// How those actions are drawn.
+    pub warmup_actions: WarmupActions,
+    /// Start the actor as a residual (mean ≈ 0) with this initial `log σ`; `None` keeps
+    /// PyTorch's default initialisation of the heads.
+    pub residual_init: Option<f64>,
+    /// Updates that train the critics only, before the actor and α start learning.
+    pub critic_burn_in: u64,
     /// Entropy target of the α tuning; `None` means `-action_dim` (Haarnoja et al.).
     pub target_entropy: Option<f64>,
     /// TD3's noise and delay.
@@ -131,6 +138,18 @@ pub struct LearnerParams {
     /// Threads an update may use: with 2 or more the two critics run side by side on rayon's
     /// global pool (bitwise the same result as on one thread).
     pub threads: usize,
+}
+
+/// How the warm-up's random actions are drawn.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum WarmupActions {
+    /// Uniform in [-1, 1].
+    Uniform,
+    /// Gaussian around 0 with this standard deviation, clipped to [-1, 1].
+    Gaussian {
+        /// The standard deviation.
+        std: f64,
+    },
 }
 
 impl LearnerParams {
@@ -156,6 +175,11 @@ impl LearnerParams {
             auto_entropy,
             initial_alpha,
             warmup_steps,
+            warmup_actions,
+            warmup_action_std,
+            actor_init,
+            initial_log_std,
+            critic_burn_in,
         } = c.clone();
         Self {
             algorithm: match algorithm {
@@ -181,6 +205,17 @@ impl LearnerParams {
             auto_entropy,
             initial_alpha,
             warmup_steps,
+            warmup_actions: match warmup_actions {
+                lac_wire::config::WarmupActions::Uniform => WarmupActions::Uniform,
+                lac_wire::config::WarmupActions::Gaussian => WarmupActions::Gaussian {
+                    std: warmup_action_std,
+                },
+            },
+            residual_init: match actor_init {
+                lac_wire::config::ActorInit::Default => None,
+                lac_wire::config::ActorInit::Residual => Some(initial_log_std),
+            },
+            critic_burn_in,
             target_entropy: None,
             td3: Td3Params::default(),
             updates_per_step: 1,
@@ -189,7 +224,9 @@ impl LearnerParams {
     }
 
     /// Paper Table I: the `[sac]` section of the shipped `configs/lac.toml`, read from the file
-    /// itself at build time so the two cannot drift apart.
+    /// itself at build time so the two cannot drift apart, with what the shipped config adds
+    /// to the paper's algorithm turned off: uniform warm-up actions, PyTorch's default
+    /// initialisation, no critic burn-in.
     ///
     /// # Panics
     /// Never for the shipped file, which the config's own tests validate.
@@ -197,7 +234,12 @@ impl LearnerParams {
         const SHIPPED: &str = include_str!("../../configs/lac.toml");
         let cfg = lac_wire::config::from_str(SHIPPED, "configs/lac.toml")
             .expect("the shipped config is valid");
-        Self::from_config(&cfg.sac)
+        Self {
+            warmup_actions: WarmupActions::Uniform,
+            residual_init: None,
+            critic_burn_in: 0,
+            ..Self::from_config(&cfg.sac)
+        }
     }
 
     /// Checks what the learner relies on: positive sizes and rates, γ and the Polyak factor in

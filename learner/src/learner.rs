@@ -164,6 +164,9 @@ impl Learner {
             params,
             stochastic,
         );
+        if let Some(log_std) = params.residual_init {
+            residual_init(&mut actor_p, log_std as f32);
+        }
         let (mut c1, mut c2) = (ParamStore::new(), ParamStore::new());
         let critics = [
             Critic::new(&mut c1.builder("critic1", &mut init), &spaces, params),
@@ -465,6 +468,9 @@ impl Learner {
         self.ws.next_logp[..b].copy_from_slice(&self.ws.actor.logp[..b]);
         self.targets(batch, true, alpha);
         let (critic_loss, q_mean) = self.critic_step(batch)?;
+        if self.updates < self.params.critic_burn_in {
+            return Ok(self.critic_only(critic_loss, q_mean, alpha));
+        }
 
         // Actor, against the updated critics.
         self.actor.forward(
@@ -545,6 +551,25 @@ impl Learner {
         })
     }
 
+    /// The end of an update during the critic's burn-in: the critic targets follow, the actor
+    /// and α stay as they are.
+    fn critic_only(&mut self, critic_loss: f64, q_mean: f64, alpha: f32) -> UpdateReport {
+        simd::polyak(
+            self.critic_target.data_mut(),
+            self.critic_p.data(),
+            self.params.polyak as f32,
+        );
+        self.updates += 1;
+        UpdateReport {
+            critic_loss,
+            actor_loss: None,
+            alpha_loss: None,
+            alpha: f64::from(alpha),
+            entropy: 0.0,
+            q_mean,
+        }
+    }
+
     /// Sums the action gradients of the first `critics` critics (from `ws.dq`) into `ws.da`.
     fn critic_action_grad(&mut self, b: usize, critics: usize) {
         let n = b * self.spaces.action_dim;
@@ -598,6 +623,9 @@ impl Learner {
         }
         self.targets(batch, false, 0.0);
         let (critic_loss, q_mean) = self.critic_step(batch)?;
+        if self.updates < self.params.critic_burn_in {
+            return Ok(self.critic_only(critic_loss, q_mean, 0.0));
+        }
         self.updates += 1;
         let mut report = UpdateReport {
             critic_loss,
@@ -653,5 +681,23 @@ impl Learner {
         simd::polyak(target.data_mut(), self.actor_p.data(), rho);
         report.actor_loss = Some(actor_loss);
         Ok(report)
+    }
+}
+
+/// Starts the actor as a residual on whatever drives the environment without it: the mean
+/// head's weights and biases scaled down 100-fold (the mean action starts within about 0.01 of
+/// zero), the log-σ head's weights too, with every bias at `log_std` (every action entry starts
+/// with σ = e^log_std before the squash).
+fn residual_init(actor: &mut ParamStore, log_std: f32) {
+    let infos = actor.infos().to_vec();
+    for info in infos {
+        let values = info.slot.of_mut(actor.data_mut());
+        if info.name.starts_with("actor.mu.") {
+            values.iter_mut().for_each(|v| *v *= 0.01);
+        } else if info.name == "actor.log_std.weight" {
+            values.iter_mut().for_each(|v| *v *= 0.01);
+        } else if info.name == "actor.log_std.bias" {
+            values.fill(log_std);
+        }
     }
 }

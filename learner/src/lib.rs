@@ -80,10 +80,11 @@ pub mod point_mass;
 pub mod policy;
 pub mod replay;
 pub mod rng;
+pub mod service;
 pub mod simd;
 pub mod train;
 
-pub use config::{Algorithm, EncoderKind, LearnerParams, Td3Params};
+pub use config::{Algorithm, EncoderKind, LearnerParams, Td3Params, WarmupActions};
 pub use error::{CheckpointError, LearnerError};
 pub use learner::{Learner, UpdateReport};
 pub use point_mass::{PointMass, PointMassParams};

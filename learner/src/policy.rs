@@ -2,11 +2,12 @@
 //! the training loop's exploration run. Its buffers are allocated once, so [`Policy::act`] and
 //! [`Policy::explore`] do not allocate.
 
+use std::collections::BTreeMap;
 use std::path::Path;
 
 use controller::task::Spaces;
 
-use crate::checkpoint::read_actor;
+use crate::checkpoint::{architecture, policy_bytes, read_actor, read_policy_bytes};
 use crate::config::{Algorithm, LearnerParams};
 use crate::error::{CheckpointError, LearnerError};
 use crate::learner::Learner;
@@ -113,6 +114,8 @@ pub struct Policy {
     spaces: Spaces,
     algorithm: Algorithm,
     exploration_noise: f64,
+    /// The architecture metadata of its files.
+    arch: BTreeMap<String, String>,
     inference: Inference,
 }
 
@@ -136,8 +139,55 @@ impl Policy {
             spaces,
             algorithm: params.algorithm,
             exploration_noise: params.td3.exploration_noise,
+            arch: architecture(params, &spaces),
             inference,
         }
+    }
+
+    /// The policy as a safetensors file in memory (format `lac-policy/1`: the `actor.*`
+    /// tensors under their PyTorch names and the architecture metadata), as weights messages
+    /// carry it.
+    ///
+    /// # Errors
+    /// A weight that is NaN or infinite.
+    pub fn to_safetensors(&self) -> Result<Vec<u8>, CheckpointError> {
+        policy_bytes(&self.store, &self.arch)
+    }
+
+    /// A policy from [`to_safetensors`](Self::to_safetensors)'s bytes, built from their
+    /// metadata alone; every weight must be finite.
+    ///
+    /// # Errors
+    /// A malformed file, a missing tensor or metadata entry, a non-finite weight.
+    pub fn from_safetensors(bytes: Vec<u8>) -> Result<Self, CheckpointError> {
+        let file = read_policy_bytes("<policy message>", bytes)?;
+        Ok(Self::build(
+            file.actor,
+            file.store,
+            file.spaces,
+            &file.params,
+        ))
+    }
+
+    /// Whether `other` has this policy's architecture (networks, shapes, algorithm).
+    pub fn same_architecture(&self, other: &Policy) -> bool {
+        self.arch == other.arch
+    }
+
+    /// Copies `other`'s weights in (no allocation).
+    ///
+    /// # Errors
+    /// [`LearnerError::Shape`] when the architectures differ.
+    pub fn copy_weights_from(&mut self, other: &Policy) -> Result<(), LearnerError> {
+        if !self.same_architecture(other) {
+            return Err(LearnerError::Shape {
+                what: "policy weights",
+                expected: self.store.data().len(),
+                found: other.store.data().len(),
+            });
+        }
+        self.store.data_mut().copy_from_slice(other.store.data());
+        Ok(())
     }
 
     /// The actor of a learner checkpoint, built from the file's metadata alone.

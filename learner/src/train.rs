@@ -1,7 +1,7 @@
 //! The training loop of Algorithm 1 against any [`Env`]: the real peg-in-hole simulation, the
 //! robot bridge's replay, or the [`crate::PointMass`] test task.
 //!
-//! Each environment step: pick an action (uniform random during warm-up, then the policy's
+//! Each environment step: pick an action (random during warm-up, then the policy's
 //! exploratory action), step the environment, store the transition, and once warm-up is over
 //! and the replay holds a batch, run `updates_per_step` updates on uniform minibatches. An
 //! episode that ends (terminated or truncated) is followed by a reset with the next episode's
@@ -16,7 +16,7 @@ use std::path::{Path, PathBuf};
 
 use controller::task::{Env, Observation, Outcome, Spaces};
 
-use crate::config::LearnerParams;
+use crate::config::{LearnerParams, WarmupActions};
 use crate::error::{CheckpointError, LearnerError};
 use crate::learner::{Learner, UpdateReport};
 use crate::policy::Policy;
@@ -252,7 +252,10 @@ impl<E: Env> Trainer<E> {
         let warm = self.env_steps < self.params.warmup_steps;
         if warm {
             for a in &mut self.action {
-                *a = self.rng.uniform_in(-1.0, 1.0);
+                *a = match self.params.warmup_actions {
+                    WarmupActions::Uniform => self.rng.uniform_in(-1.0, 1.0),
+                    WarmupActions::Gaussian { std } => (std * self.rng.normal()).clamp(-1.0, 1.0),
+                };
             }
         } else {
             self.policy.explore(

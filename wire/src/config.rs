@@ -457,6 +457,38 @@ pub struct SacConfig {
     pub initial_alpha: f64,
     /// Environment steps with random actions before learning starts.
     pub warmup_steps: u64,
+    /// How warm-up actions are drawn: `uniform` in [-1, 1] or `gaussian` around 0.
+    pub warmup_actions: WarmupActions,
+    /// Standard deviation of the `gaussian` warm-up actions (clipped to [-1, 1]).
+    pub warmup_action_std: f64,
+    /// How the actor's output heads start: `default` or `residual`.
+    pub actor_init: ActorInit,
+    /// `log σ` of every action entry of a `residual` actor at the start.
+    pub initial_log_std: f64,
+    /// Updates that train the critics only, before the actor and α start learning.
+    pub critic_burn_in: u64,
+}
+
+/// How the actor's output heads are initialised.
+#[derive(Deserialize, Debug, Clone, Copy, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum ActorInit {
+    /// PyTorch's default initialisation of every layer.
+    Default,
+    /// The mean head scaled down to start near zero and `log σ` at `sac.initial_log_std`: the
+    /// policy starts as a small residual on the PD planner.
+    Residual,
+}
+
+/// How the warm-up's random actions are drawn.
+#[derive(Deserialize, Debug, Clone, Copy, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum WarmupActions {
+    /// Uniform in [-1, 1] on every entry (the usual SAC warm-up).
+    Uniform,
+    /// A Gaussian around 0, clipped to [-1, 1]: for the hybrid policy, the planner's own motion
+    /// and mid-range impedance with perturbations around them.
+    Gaussian,
 }
 
 impl Config {
@@ -686,6 +718,11 @@ fn check_sac(c: &Check<'_>, sac: &SacConfig) -> Result<(), ConfigError> {
         auto_entropy: _,
         initial_alpha,
         warmup_steps,
+        warmup_actions: _,
+        warmup_action_std,
+        actor_init: _,
+        initial_log_std,
+        critic_burn_in,
     } = *sac;
     c.range("lstm_hidden", lstm_hidden, closed(1, 1024))?;
     c.range("force_features", force_features, closed(1, 256))?;
@@ -700,7 +737,10 @@ fn check_sac(c: &Check<'_>, sac: &SacConfig) -> Result<(), ConfigError> {
     c.range("batch_size", batch_size, closed(1, 65_536))?;
     c.range("max_env_steps", max_env_steps, closed(1, 10_000_000_000))?;
     c.range("initial_alpha", initial_alpha, left_open(0.0, 10.0))?;
-    c.range("warmup_steps", warmup_steps, closed(0, 10_000_000))
+    c.range("warmup_steps", warmup_steps, closed(0, 10_000_000))?;
+    c.range("warmup_action_std", warmup_action_std, left_open(0.0, 10.0))?;
+    c.range("initial_log_std", initial_log_std, closed(-5.0, 2.0))?;
+    c.range("critic_burn_in", critic_burn_in, closed(0, 10_000_000))
 }
 
 /// An interval of allowed values; each end open or closed.

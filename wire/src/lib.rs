@@ -1,5 +1,7 @@
-//! What crosses a process boundary in LAC: the TOML config schema and its validation, and the
-//! hand-written conversion from it to the controller's parameter types ([`setup`]).
+//! What crosses a process boundary in LAC: the TOML config schema and its validation, the
+//! hand-written conversion from it to the controller's parameter types ([`setup`]), and the
+//! messages of distributed training ([`msg`]: versioned binary transitions and weights, JSON
+//! telemetry, heartbeats and control) with the Zenoh key expressions they travel on ([`keys`]).
 //!
 //! Every LAC process reads the same config file, `configs/lac.toml`, through [`config::load`],
 //! which parses it into a typed [`config::Config`] and validates it once: unknown keys, values out
@@ -18,4 +20,6 @@
 //! ```
 
 pub mod config;
+pub mod keys;
+pub mod msg;
 pub mod setup;

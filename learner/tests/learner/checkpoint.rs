@@ -171,3 +171,54 @@ fn two_threads_give_bitwise_the_same_updates_as_one() {
         same(&a, &b);
     }
 }
+
+#[test]
+fn a_policy_travels_as_bytes_and_bad_bytes_are_refused() {
+    let params = small_params();
+    let mut learner = Learner::new(&params, SPACES, 9).unwrap();
+    run(&mut learner, 2, 3);
+    let mut policy = Policy::from_learner(&learner);
+    let bytes = policy.to_safetensors().unwrap();
+    let mut back = Policy::from_safetensors(bytes.clone()).unwrap();
+    assert!(back.same_architecture(&policy));
+    assert_eq!(back.params(), policy.params());
+    let motion = vec![0.3; SPACES.motion_dim];
+    let forces = vec![-0.2; SPACES.force_steps * SPACES.force_channels];
+    let (mut a, mut b) = (vec![0.0; SPACES.action_dim], vec![0.0; SPACES.action_dim]);
+    policy.act(&motion, &forces, &mut a).unwrap();
+    back.act(&motion, &forces, &mut b).unwrap();
+    assert_eq!(a, b);
+
+    // A fresh learner's policy takes the trained weights in place.
+    let mut fresh = Policy::from_learner(&Learner::new(&params, SPACES, 1).unwrap());
+    fresh.copy_weights_from(&back).unwrap();
+    assert_eq!(fresh.params(), policy.params());
+    let other = LearnerParams {
+        actor_hidden: vec![8],
+        ..small_params()
+    };
+    let mut wider = Policy::from_learner(&Learner::new(&other, SPACES, 1).unwrap());
+    assert!(!wider.same_architecture(&policy));
+    assert!(wider.copy_weights_from(&policy).is_err());
+
+    // Truncated, garbage and NaN-holding files are errors, not panics.
+    for cut in [0, 7, 8, bytes.len() / 2, bytes.len() - 1] {
+        assert!(
+            Policy::from_safetensors(bytes[..cut].to_vec()).is_err(),
+            "cut at {cut}"
+        );
+    }
+    assert!(Policy::from_safetensors(vec![0xAB; 300]).is_err());
+    let mut nan = bytes.clone();
+    let n = nan.len();
+    nan[n - 4..].copy_from_slice(&f32::NAN.to_le_bytes());
+    let err = Policy::from_safetensors(nan).unwrap_err();
+    assert!(err.to_string().contains("not finite"), "{err}");
+    // A learner checkpoint is not a policy message.
+    let dir = temp_dir("policy-bytes");
+    let path = dir.join("learner.safetensors");
+    learner.save(&path, &BTreeMap::new()).unwrap();
+    let err = Policy::from_safetensors(std::fs::read(&path).unwrap()).unwrap_err();
+    assert!(matches!(err, CheckpointError::Mismatch { .. }), "{err}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -11,3 +11,4 @@ mod optim;
 mod point_mass;
 mod reference;
 mod replay;
+mod residual;
