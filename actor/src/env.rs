@@ -491,6 +491,11 @@ impl Env for PegInHoleEnv {
                     prev_distance,
                     distance,
                     force,
+                    residual_sq: action
+                        .iter()
+                        .take(3)
+                        .map(|a| a.clamp(-1.0, 1.0).powi(2))
+                        .sum(),
                 },
                 episode.t,
                 p.episode_steps,

@@ -322,22 +322,7 @@ impl Actor {
     fn episode(&mut self, seed: u64, index: u64, stop: &AtomicBool) -> Result<(), ActorError> {
         let s = self.spaces;
         let version = self.policy.as_ref().map_or(0, |(_, v)| *v);
-        let mut batch = TransitionBatch {
-            actor: self.cfg.id,
-            episode: index,
-            seq: 0,
-            policy_version: version,
-            spaces: wire_spaces(&s),
-            len: 0,
-            motion: Vec::new(),
-            forces: Vec::new(),
-            action: Vec::new(),
-            reward: Vec::new(),
-            next_motion: Vec::new(),
-            next_forces: Vec::new(),
-            terminated: Vec::new(),
-            episode_end: false,
-        };
+        let mut batch = TransitionBatch::empty(self.cfg.id, index, version, wire_spaces(&s));
         let mut obs = self.env.reset(seed)?;
         let mut action = vec![0.0; s.action_dim];
         let (mut ret, mut steps, mut max_force) = (0.0, 0u32, 0.0f64);
@@ -385,18 +370,7 @@ impl Actor {
                         self.cfg.id
                     );
                 }
-                for v in [
-                    &mut batch.motion,
-                    &mut batch.forces,
-                    &mut batch.action,
-                    &mut batch.reward,
-                    &mut batch.next_motion,
-                    &mut batch.next_forces,
-                ] {
-                    v.clear();
-                }
-                batch.terminated.clear();
-                batch.len = 0;
+                batch.clear();
             }
             self.heartbeat_if_due();
             if end {

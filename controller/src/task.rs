@@ -127,6 +127,9 @@ pub struct RewardParams {
     pub time_bonus: f64,
     /// Reward of a safety stop (-10).
     pub unsafe_penalty: f64,
+    /// Weight of the cost `‖a_x‖²` of the policy's position action on every step that does not
+    /// end the episode (not in the paper; 0 turns it off).
+    pub action_cost: f64,
 }
 
 /// The distances and force a step's reward is computed from.
@@ -138,6 +141,8 @@ pub struct RewardInput {
     pub distance: f64,
     /// `|F_env|` after the step, N.
     pub force: f64,
+    /// `‖a_x‖²` of the step's position action in the policy's units (each entry in [-1, 1]).
+    pub residual_sq: f64,
 }
 
 /// The reward of paper Eq. 12 (with the dense term `p.dense`) for a step ending in `outcome` at
@@ -158,7 +163,8 @@ pub fn reward(
         Outcome::Success => p.success_bonus + (1.0 - t as f64 / t_max as f64) * p.time_bonus,
         Outcome::ForceLimit | Outcome::ChainViolated | Outcome::Unreachable => p.unsafe_penalty,
         Outcome::Running | Outcome::TimeLimit => {
-            let contact = p.contact_weight * (input.force / p.force_scale).tanh();
+            let contact = p.contact_weight * (input.force / p.force_scale).tanh()
+                + p.action_cost * input.residual_sq;
             match p.dense {
                 DenseReward::Eq12 => 1.05 - closeness(input.distance) - contact,
                 DenseReward::Progress { weight } => {
@@ -181,6 +187,7 @@ mod tests {
         success_bonus: 100.0,
         time_bonus: 100.0,
         unsafe_penalty: -10.0,
+        action_cost: 0.0,
     };
 
     fn at(prev_distance: f64, distance: f64, force: f64) -> RewardInput {
@@ -188,6 +195,7 @@ mod tests {
             prev_distance,
             distance,
             force,
+            residual_sq: 0.0,
         }
     }
 
@@ -234,6 +242,17 @@ mod tests {
         assert!((closer + back).abs() < 1e-15, "a round trip earns nothing");
         let pushing = reward(&p, Outcome::Running, at(0.01, 0.01, 10.0), 10, 200);
         assert!((pushing + 0.05 * 1.0f64.tanh()).abs() < 1e-15);
+        // The residual's cost: w·‖a_x‖², on running steps only.
+        let costly = RewardParams {
+            action_cost: 0.5,
+            ..p
+        };
+        let moving = RewardInput {
+            residual_sq: 0.25,
+            ..at(0.01, 0.01, 0.0)
+        };
+        assert_eq!(reward(&costly, Outcome::Running, moving, 10, 200), -0.125);
+        assert_eq!(reward(&costly, Outcome::Success, moving, 50, 200), 175.0);
         // Success and safety stops do not depend on the dense form.
         assert_eq!(
             reward(&p, Outcome::Success, at(0.1, 0.0, 0.0), 50, 200),

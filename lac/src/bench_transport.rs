@@ -303,7 +303,7 @@ fn env_rate(b: &Bench<'_>, env_params: &EnvParams, policy: &Policy, actors: u32)
         let mut rng = Rng::seed_from(seed);
         let mut batch = TransitionBatch {
             actor: id,
-            ..empty_batch(b.spaces)
+            ..TransitionBatch::empty(0, 0, 0, b.spaces)
         };
         let mut action = vec![0.0; b.spaces.action_dim as usize];
         let mut episode = 0u64;
@@ -346,7 +346,7 @@ fn env_rate(b: &Bench<'_>, env_params: &EnvParams, policy: &Policy, actors: u32)
                     }
                     batch = TransitionBatch {
                         actor: id,
-                        ..empty_batch(b.spaces)
+                        ..TransitionBatch::empty(0, 0, 0, b.spaces)
                     };
                 }
                 if flags.stopped() {
@@ -380,26 +380,6 @@ fn env_rate(b: &Bench<'_>, env_params: &EnvParams, policy: &Policy, actors: u32)
         "the actors took no step in the window"
     );
     Ok(steps as f64 / seconds)
-}
-
-/// A batch of `spaces` holding no transition yet.
-fn empty_batch(spaces: WireSpaces) -> TransitionBatch {
-    TransitionBatch {
-        actor: 0,
-        episode: 0,
-        seq: 0,
-        policy_version: 0,
-        spaces,
-        len: 0,
-        motion: Vec::new(),
-        forces: Vec::new(),
-        action: Vec::new(),
-        reward: Vec::new(),
-        next_motion: Vec::new(),
-        next_forces: Vec::new(),
-        terminated: Vec::new(),
-        episode_end: false,
-    }
 }
 
 /// How the driver tells worker threads to start and to stop.

@@ -267,6 +267,8 @@ pub struct TaskConfig {
     pub dense_reward: DenseRewardForm,
     /// Weight of the progress form's distance term, no unit.
     pub progress_weight: f64,
+    /// Weight of the cost of the policy's position action, ‖a_x‖² per step, no unit.
+    pub action_cost: f64,
 }
 
 /// The form of the reward's dense term (see `controller::task::DenseReward` for why two).
@@ -547,6 +549,7 @@ fn check_task(c: &Check<'_>, task: &TaskConfig) -> Result<(), ConfigError> {
         force_scale,
         dense_reward: _,
         progress_weight,
+        action_cost,
     } = *task;
     c.range("high_level_hz", high_level_hz, closed(1, 1000))?;
     c.range("low_level_hz", low_level_hz, closed(1, 10_000))?;
@@ -577,7 +580,8 @@ fn check_task(c: &Check<'_>, task: &TaskConfig) -> Result<(), ConfigError> {
     )?;
     c.range("distance_scale", distance_scale, left_open(0.0, 10.0))?;
     c.range("force_scale", force_scale, left_open(0.0, 1e3))?;
-    c.range("progress_weight", progress_weight, closed(0.0, 1e4))
+    c.range("progress_weight", progress_weight, closed(0.0, 1e4))?;
+    c.range("action_cost", action_cost, closed(0.0, 1e3))
 }
 
 fn check_layout(c: &Check<'_>, layout: &LayoutConfig) -> Result<(), ConfigError> {

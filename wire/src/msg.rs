@@ -278,6 +278,46 @@ pub struct TransitionBatch {
 }
 
 impl TransitionBatch {
+    /// A batch of `spaces` holding no transition yet: `len` 0, which no decoder accepts, so fill
+    /// it before sending.
+    pub fn empty(actor: u32, episode: u64, policy_version: u64, spaces: WireSpaces) -> Self {
+        TransitionBatch {
+            actor,
+            episode,
+            seq: 0,
+            policy_version,
+            spaces,
+            len: 0,
+            motion: Vec::new(),
+            forces: Vec::new(),
+            action: Vec::new(),
+            reward: Vec::new(),
+            next_motion: Vec::new(),
+            next_forces: Vec::new(),
+            terminated: Vec::new(),
+            episode_end: false,
+        }
+    }
+
+    /// Drops the batch's transitions, keeping its header and its buffers' capacity.
+    pub fn clear(&mut self) {
+        for v in [
+            &mut self.motion,
+            &mut self.forces,
+            &mut self.action,
+            &mut self.reward,
+            &mut self.next_motion,
+            &mut self.next_forces,
+        ] {
+            v.clear();
+        }
+        self.terminated.clear();
+        self.len = 0;
+        self.episode_end = false;
+    }
+}
+
+impl TransitionBatch {
     /// Checks what [`decode_transitions`] guarantees of a batch: the spaces are `expected` (when
     /// given), `len` is 1 to [`MAX_BATCH_LEN`], every array has the length `len` and the spaces
     /// call for, every float is finite, only the last transition may be terminated, and a

@@ -99,6 +99,7 @@ pub fn reward_params(cfg: &Config) -> RewardParams {
         success_bonus: t.success_bonus,
         time_bonus: t.time_bonus,
         unsafe_penalty: t.unsafe_penalty,
+        action_cost: t.action_cost,
     }
 }
 
