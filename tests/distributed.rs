@@ -321,6 +321,75 @@ fn malformed_transitions_are_counted_and_dropped() {
 }
 
 #[test]
+fn actors_pause_while_the_learner_falls_behind() {
+    // Wide networks and big batches make the learner far slower than two actors: the rate
+    // limiter pauses them, so inserts stay within the allowed lead of the updates.
+    let (dir, config) = setup("pause");
+    let slow = dir.join("slow.toml");
+    std::fs::write(
+        &slow,
+        format!(
+            "extends = {:?}\n[sac]\nactor_hidden = [256, 256]\ncritic_hidden = [256, 256]\n\
+             batch_size = 512\n",
+            config.display().to_string()
+        ),
+    )
+    .expect("config");
+    let port = lac_transport::free_loopback_port();
+    let child = lac()
+        .arg("--config")
+        .arg(&slow)
+        .args([
+            "learner",
+            "--listen",
+            &format!("tcp/127.0.0.1:{port}"),
+            "--out",
+        ])
+        .arg(dir.join("run"))
+        .args([
+            "--steps",
+            "1000000",
+            "--eval-every",
+            "0",
+            "--max-insert-lead",
+            "200",
+        ])
+        .stdout(Stdio::piped())
+        .spawn()
+        .expect("lac learner starts");
+    let _learner = Proc(child);
+    let (watch, session) = Watch::new(port);
+    let heartbeats =
+        Inbox::new(&session, &keys::heartbeats_all(RUN), 256).expect("heartbeat subscriber");
+    let _actors = [actor(&slow, port, 0), actor(&slow, port, 1)];
+    let deadline = Instant::now() + Duration::from_secs(90);
+    let mut paused = false;
+    while !paused {
+        assert!(Instant::now() < deadline, "no actor reported a pause");
+        if let Some(m) = heartbeats.recv_timeout(Duration::from_millis(200))
+            && let Ok(Telemetry::Heartbeat(h)) = msg::decode_telemetry(&m.payload)
+        {
+            paused = h.paused;
+        }
+    }
+    // While paused, the lead stays bounded: the allowance, plus what was in flight (each actor
+    // finishes its episode: at most 200 steps).
+    let t = watch.until(Duration::from_secs(30), "updates after the pause", |t| {
+        t.updates > 0
+    });
+    let later = watch.until(Duration::from_secs(30), "a later message", |u| {
+        u.wall_time_s > t.wall_time_s + 2.0
+    });
+    let lead = later.env_steps - 300 - later.updates;
+    assert!(
+        lead <= 200 + 2 * 200,
+        "inserts ran {lead} ahead of the updates: {later:#?}"
+    );
+    assert!(later.updates > t.updates, "the learner stopped learning");
+    std::fs::remove_dir_all(&dir).expect("clean up");
+}
+
+#[test]
 fn a_killed_actor_rejoins_and_a_restarted_learner_resumes() {
     let (dir, config) = setup("faults");
     let port = lac_transport::free_loopback_port();

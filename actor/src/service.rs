@@ -296,7 +296,7 @@ impl Actor {
             env_steps: self.summary.env_steps,
             episodes: self.summary.episodes,
             steps_per_s: steps as f64 / dt.as_secs_f64(),
-            paused: self.paused || !self.learner_alive,
+            paused: self.paused,
             wall_time_s: msg::unix_time_s(),
         });
         if let Ok(bytes) = msg::encode_json(&h)

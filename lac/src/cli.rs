@@ -258,6 +258,9 @@ pub struct LearnerArgs {
     /// Seconds between checkpoints.
     #[arg(long, default_value_t = 60.0)]
     pub checkpoint_every: f64,
+    /// Inserted transitions the learner may run ahead of its updates before it pauses actors.
+    #[arg(long, default_value_t = 2_000)]
+    pub max_insert_lead: u64,
     /// Zenoh settings.
     #[command(flatten)]
     pub zenoh: ZenohArgs,

@@ -84,7 +84,7 @@ pub fn learner(args: &LearnerArgs, config: Option<&Path>) -> Result<ExitCode> {
         transport,
         dir: dir.clone(),
         max_env_steps: args.steps.unwrap_or(params.max_env_steps),
-        max_insert_lead: 2_000,
+        max_insert_lead: args.max_insert_lead,
         weights_every: args.weights_every,
         checkpoint_every: Duration::from_secs_f64(args.checkpoint_every.max(0.1)),
         stats_every: Duration::from_secs(1),
