@@ -262,7 +262,7 @@ fn codec_rate(batch: &TransitionBatch, seconds: f64) -> Result<f64> {
 /// `batch` as fast as they can, over `b.seconds` after a short warm-up.
 fn transitions_rate(b: &Bench<'_>, batch: &TransitionBatch) -> Result<f64> {
     let warmup = (b.seconds / 4.0).min(1.0);
-    let publish = |id: u32, flags: &Flags| -> Result<(u64, ())> {
+    let publish = |id: u32, flags: &Flags| -> Result<(u64, Session)> {
         let session = open_client(b)?;
         let key = keys::transitions(&b.run, id);
         let publisher = lac_transport::reliable_publisher(&session, &key)?;
@@ -281,10 +281,14 @@ fn transitions_rate(b: &Bench<'_>, batch: &TransitionBatch) -> Result<f64> {
             }
         }
         drop(publisher);
-        close(session, &format!("actor {id}'s client session"))?;
-        Ok((sent, ()))
+        // The session stays open until the router has drained what it sent: closing it with
+        // a put still in flight once garbled the last message at the router.
+        Ok((sent, session))
     };
-    let (drained, _) = drive("transitions publisher", b, PUBLISHERS, warmup, &publish)?;
+    let (drained, sessions) = drive("transitions publisher", b, PUBLISHERS, warmup, &publish)?;
+    for (id, session) in sessions.into_iter().enumerate() {
+        close(session, &format!("actor {id}'s client session"))?;
+    }
     Ok(drained.window_transitions as f64 / drained.window_s)
 }
 
@@ -293,7 +297,7 @@ fn transitions_rate(b: &Bench<'_>, batch: &TransitionBatch) -> Result<f64> {
 /// [`BATCH_LEN`] (the last one shorter) on its own client session, the router only draining
 /// (decoding and validating) them. Resets between episodes are in the time, as in an actor.
 fn env_rate(b: &Bench<'_>, env_params: &EnvParams, policy: &Policy, actors: u32) -> Result<f64> {
-    let act = |id: u32, flags: &Flags| -> Result<(u64, (u64, Instant))> {
+    let act = |id: u32, flags: &Flags| -> Result<(u64, (u64, Instant, Session))> {
         let session = open_client(b)?;
         let key = keys::transitions(&b.run, id);
         let publisher = lac_transport::reliable_publisher(&session, &key)?;
@@ -364,17 +368,20 @@ fn env_rate(b: &Bench<'_>, env_params: &EnvParams, policy: &Policy, actors: u32)
         }
         let finished = Instant::now();
         drop(publisher);
-        close(session, &format!("actor {id}'s client session"))?;
-        Ok((sent, (steps, finished)))
+        // Open until the router has drained it (see `transitions_rate`).
+        Ok((sent, (steps, finished, session)))
     };
     let (drained, runs) = drive("actor", b, actors, 0.0, &act)?;
-    let steps: u64 = runs.iter().map(|(steps, _)| steps).sum();
+    let steps: u64 = runs.iter().map(|(steps, _, _)| steps).sum();
     let last = runs
         .iter()
-        .map(|(_, finished)| *finished)
+        .map(|(_, finished, _)| *finished)
         .max()
         .unwrap_or(drained.go_at);
     let seconds = last.duration_since(drained.go_at).as_secs_f64();
+    for (id, (_, _, session)) in runs.into_iter().enumerate() {
+        close(session, &format!("actor {id}'s client session"))?;
+    }
     ensure!(
         steps > 0 && seconds > 0.0,
         "the actors took no step in the window"
