@@ -7,9 +7,10 @@
 //! by itself when the learner restarts), holds a liveliness token on
 //! [`keys::alive`], asks the learner's queryable for the latest weights, then runs episodes:
 //!
-//! - between episodes it takes the newest weights that arrived (checked: newer version, same
-//!   architecture, every value finite; a rejected message is logged and the old policy kept),
-//!   and waits while the learner is gone or has asked actors to pause;
+//! - between episodes it takes the newest weights that arrived (those it missed are gone, never
+//!   queued: see [`Newest`]; checked: newer version, same architecture, every value finite; a
+//!   rejected message is logged and the old policy kept), and waits while the learner is gone
+//!   or has asked actors to pause;
 //! - each step acts with the policy's exploratory action, or with the warm-up's random actions
 //!   while no weights have arrived yet;
 //! - transitions are published in batches of at most `batch_len`, never spanning two episodes,
@@ -27,7 +28,7 @@ use std::time::{Duration, Instant};
 
 use controller::task::{Env, Outcome, Spaces};
 use lac_transport::zenoh::Wait as _;
-use lac_transport::{Inbox, Presence, PresenceEvent, TransportConfig, TransportError};
+use lac_transport::{Inbox, Newest, Presence, PresenceEvent, TransportConfig, TransportError};
 use lac_wire::keys;
 use lac_wire::msg::{
     self, Control, EpisodeTelemetry, ForceSample, ForceTelemetry, Heartbeat, Telemetry,
@@ -124,7 +125,7 @@ pub struct Actor {
     episodes_pub: lac_transport::zenoh::pubsub::Publisher<'static>,
     forces_pub: lac_transport::zenoh::pubsub::Publisher<'static>,
     heartbeat_pub: lac_transport::zenoh::pubsub::Publisher<'static>,
-    weights: Inbox,
+    weights: Newest,
     control: Inbox,
     learner_presence: Presence,
     _alive: lac_transport::zenoh::liveliness::LivelinessToken,
@@ -164,7 +165,7 @@ impl Actor {
                 &session,
                 &keys::heartbeat(&run, id),
             )?,
-            weights: Inbox::new(&session, &keys::weights(&run), 8)?,
+            weights: Newest::new(&session, &keys::weights(&run))?,
             control: Inbox::new(&session, &keys::control(&run), 64)?,
             learner_presence: Presence::new(&session, &keys::learner_alive(&run))?,
             _alive: lac_transport::declare_alive(&session, &keys::alive(&run, id))?,
@@ -259,12 +260,8 @@ impl Actor {
     }
 
     fn refresh_weights(&mut self) {
-        let mut newest = None;
-        while let Some(m) = self.weights.try_recv() {
-            newest = Some(m.payload);
-        }
-        if let Some(bytes) = newest {
-            self.offer_weights(&bytes);
+        if let Some(m) = self.weights.try_recv() {
+            self.offer_weights(&m.payload);
         }
     }
 

@@ -9,7 +9,8 @@
 //! - [`reliable_publisher`] for transitions and weights (never dropped, high priority) and
 //!   [`telemetry_publisher`] for telemetry and heartbeats (dropped under congestion, low
 //!   priority);
-//! - [`Inbox`], a subscriber behind a bounded FIFO that hands out raw bytes;
+//! - [`Inbox`], a subscriber behind a bounded FIFO that hands out raw bytes, and [`Newest`], one
+//!   that keeps only the newest message (for weights);
 //! - [`Latest`] and [`fetch_latest`], a queryable serving the newest value of something (the
 //!   policy weights) to whoever asks, late joiners included;
 //! - [`declare_alive`] and [`Presence`], liveliness tokens and who holds them.
@@ -49,7 +50,9 @@
 //!   `transport/link/tx/queue/congestion_control/block/wait_before_close` (5 s), then the link
 //!   is closed. A receiver that stops draining its
 //!   [`Inbox`] fills it, the FIFO then holds back Zenoh's receiving task, and the sender's
-//!   queue backs up: drain inboxes promptly, or size them for the backlog you accept.
+//!   queue backs up: drain inboxes promptly, or size them for the backlog you accept. Where only
+//!   the latest value matters, subscribe with [`Newest`], which never holds anything back. (An
+//!   actor that kept weights in an 8-deep inbox while paused stalled the unpause behind them.)
 
 mod config;
 mod error;
@@ -61,7 +64,7 @@ pub use config::{LOCAL_JSON5, Role, TransportConfig, free_loopback_port, open, r
 pub use error::TransportError;
 pub use latest::{Latest, fetch_latest};
 pub use presence::{Presence, PresenceEvent, declare_alive};
-pub use pubsub::{Inbox, Msg, reliable_publisher, telemetry_publisher};
+pub use pubsub::{Inbox, Msg, Newest, reliable_publisher, telemetry_publisher};
 
 /// The Zenoh crate this one is built on, for naming its types (`Session`, `Publisher`, ...)
 /// without a dependency of one's own that could drift from this one.

@@ -1,10 +1,11 @@
-//! Publishers with LAC's two kinds of quality of service, and a bounded inbox of raw messages.
+//! Publishers with LAC's two kinds of quality of service, a bounded inbox of raw messages, and a
+//! subscriber that keeps only the newest one.
 
 use std::time::Duration;
 
 use zenoh::Session;
 use zenoh::Wait;
-use zenoh::handlers::FifoChannelHandler;
+use zenoh::handlers::{FifoChannelHandler, RingChannelHandler};
 use zenoh::pubsub::{Publisher, Subscriber};
 use zenoh::qos::{CongestionControl, Priority};
 use zenoh::sample::Sample;
@@ -103,6 +104,52 @@ impl Inbox {
     }
 
     /// The oldest waiting message, if any, without waiting.
+    pub fn try_recv(&self) -> Option<Msg> {
+        match self.subscriber.handler().try_recv() {
+            Ok(Some(sample)) => Some(Msg::from_sample(&sample)),
+            Ok(None) | Err(_) => None,
+        }
+    }
+
+    /// The key expression subscribed to.
+    pub fn key_expr(&self) -> &str {
+        self.subscriber.key_expr().as_str()
+    }
+}
+
+/// A subscriber that keeps only the newest message on its key expression: each arrival replaces
+/// the one waiting, so a receiver that does not read for a while never holds anything back.
+///
+/// For state where only the latest value matters, such as policy weights: an actor paused
+/// between episodes, or busy in one, lets the weights it missed go instead of filling an
+/// [`Inbox`], which would stall Zenoh's receiving task and, with it, every other message to
+/// the session (a pause being lifted, say). Undeclared when dropped.
+#[derive(Debug)]
+pub struct Newest {
+    subscriber: Subscriber<RingChannelHandler<Sample>>,
+}
+
+impl Newest {
+    /// Subscribes to `key_expr` (wildcards allowed), keeping the newest message only.
+    pub fn new(session: &Session, key_expr: &str) -> Result<Newest, TransportError> {
+        let subscriber = session
+            .declare_subscriber(crate::key_expr(key_expr)?)
+            .with(zenoh::handlers::RingChannel::new(1))
+            .wait()
+            .map_err(|err| TransportError::zenoh("declare subscriber", key_expr, err))?;
+        Ok(Newest { subscriber })
+    }
+
+    /// The newest message that arrived since the last take, waiting up to `timeout` for one;
+    /// `None` if none came (or the session is closed).
+    pub fn recv_timeout(&self, timeout: Duration) -> Option<Msg> {
+        match self.subscriber.handler().recv_timeout(timeout) {
+            Ok(Some(sample)) => Some(Msg::from_sample(&sample)),
+            Ok(None) | Err(_) => None,
+        }
+    }
+
+    /// The newest message that arrived since the last take, if any, without waiting.
     pub fn try_recv(&self) -> Option<Msg> {
         match self.subscriber.handler().try_recv() {
             Ok(Some(sample)) => Some(Msg::from_sample(&sample)),

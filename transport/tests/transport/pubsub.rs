@@ -1,5 +1,5 @@
 //! Large reliable messages through a router, in order and complete, under load; telemetry;
-//! the 300 KB round trip.
+//! the 300 KB round trip; a newest-only subscriber left unread.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -7,7 +7,7 @@ use std::thread;
 use std::time::{Duration, Instant};
 
 use lac_transport::zenoh::Wait;
-use lac_transport::{Inbox, reliable_publisher, telemetry_publisher};
+use lac_transport::{Inbox, Newest, reliable_publisher, telemetry_publisher};
 
 use crate::common::{PATIENCE, await_matching, client, router};
 
@@ -168,4 +168,43 @@ fn a_300kb_round_trip_between_two_clients() {
         times[ROUNDS * 9 / 10],
         times[ROUNDS - 1]
     );
+}
+
+/// What a paused actor does with weights: it reads none for a while. The weights it missed
+/// must not hold back the next control message on the same session, and the one it then
+/// reads is the newest. (With an 8-deep `Inbox` in place of `Newest`, the control message
+/// does not arrive: Zenoh's receiving task waits for room in the full FIFO.)
+#[test]
+fn weights_left_unread_in_a_newest_subscriber_hold_nothing_back() {
+    const WEIGHTS: u32 = 40;
+    let (_router, endpoint) = router();
+    let learner = client(&endpoint);
+    let actor = client(&endpoint);
+    let weights = Newest::new(&actor, "lac/test/weights").expect("newest");
+    let control = Inbox::new(&actor, "lac/test/control", 64).expect("inbox");
+    let weights_pub = reliable_publisher(&learner, "lac/test/weights").expect("publisher");
+    let control_pub = reliable_publisher(&learner, "lac/test/control").expect("publisher");
+    await_matching(&weights_pub);
+    await_matching(&control_pub);
+
+    // Puts in a thread, so that a stalled receiver fails the test at the deadline below
+    // instead of blocking it in `put`.
+    let sender = thread::spawn(move || {
+        for seq in 0..WEIGHTS {
+            weights_pub.put(message(seq)).wait().expect("put weights");
+        }
+        control_pub.put(b"resume".to_vec()).wait().expect("put control");
+    });
+    let resumed = control.recv_timeout(PATIENCE);
+    assert_eq!(
+        resumed.map(|m| m.payload),
+        Some(b"resume".to_vec()),
+        "the control message was held back behind {WEIGHTS} unread weights"
+    );
+    sender.join().expect("sender thread");
+    // Same session, same priority: the control message came after every weights message.
+    let newest = weights.try_recv().expect("the newest weights wait");
+    assert!(newest.payload == message(WEIGHTS - 1), "not the newest weights");
+    assert_eq!(weights.key_expr(), "lac/test/weights");
+    assert!(weights.try_recv().is_none(), "only the newest is kept");
 }
