@@ -3,6 +3,8 @@
 //! - [`rtde`]: the RTDE protocol (version 2) as bytes and types: packages, recipes, values, and a
 //!   framing reader robust to partial reads.
 //! - [`client`]: a blocking RTDE client over TCP, as the bridge uses it against each arm.
+//! - [`safety`]: the safety supervisor, composable limiters that hold or stop the command path,
+//!   with arm / disarm and a dry run.
 //! - [`emulator`]: a UR e-Series controller emulator, the server side of the same protocol plus a
 //!   script port and a dashboard server, to test the bridge without robots.
 //!
@@ -41,3 +43,4 @@
 pub mod client;
 pub mod emulator;
 pub mod rtde;
+pub mod safety;

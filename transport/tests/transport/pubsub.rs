@@ -193,7 +193,10 @@ fn weights_left_unread_in_a_newest_subscriber_hold_nothing_back() {
         for seq in 0..WEIGHTS {
             weights_pub.put(message(seq)).wait().expect("put weights");
         }
-        control_pub.put(b"resume".to_vec()).wait().expect("put control");
+        control_pub
+            .put(b"resume".to_vec())
+            .wait()
+            .expect("put control");
     });
     let resumed = control.recv_timeout(PATIENCE);
     assert_eq!(
@@ -204,7 +207,10 @@ fn weights_left_unread_in_a_newest_subscriber_hold_nothing_back() {
     sender.join().expect("sender thread");
     // Same session, same priority: the control message came after every weights message.
     let newest = weights.try_recv().expect("the newest weights wait");
-    assert!(newest.payload == message(WEIGHTS - 1), "not the newest weights");
+    assert!(
+        newest.payload == message(WEIGHTS - 1),
+        "not the newest weights"
+    );
     assert_eq!(weights.key_expr(), "lac/test/weights");
     assert!(weights.try_recv().is_none(), "only the newest is kept");
 }
