@@ -5,12 +5,11 @@ use std::process::{Command, Output};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 /// Each subcommand not built yet and the one line it prints.
-const NOT_BUILT: [(&str, &str); 5] = [
+const NOT_BUILT: [(&str, &str); 4] = [
     ("report", "issue 6: recordings and reports"),
     ("bench bridge", "issue 8: robot bridge"),
     ("bridge", "issue 8: robot bridge"),
     ("ur-sim", "issue 8: robot bridge"),
-    ("keygen", "issue 8: robot bridge"),
 ];
 
 fn workspace_root() -> &'static Path {
@@ -108,6 +107,7 @@ fn help_lists_every_subcommand() {
         "dashboard",
         "replay",
         "plot",
+        "keygen",
     ]) {
         assert!(
             help.lines()
@@ -115,6 +115,40 @@ fn help_lists_every_subcommand() {
             "`lac --help` does not list `{name}`:\n{help}"
         );
     }
+}
+
+#[test]
+fn keygen_writes_a_key_pair_once_and_refuses_to_overwrite_it() {
+    let scratch = Scratch::new("keygen");
+    let out = scratch.0.join("keys");
+    let out_arg = out.to_str().expect("utf-8 path");
+    let first = lac(&["keygen", "--out", out_arg, "--name", "lab"]);
+    assert!(first.status.success(), "{}", stderr(&first));
+    let (secret, public) = (out.join("lab.key"), out.join("lab.pub"));
+    assert_eq!(
+        stdout(&first),
+        format!(
+            "secret key: {} (give it to the learner: --signing-key)\npublic key: {} (give it to \
+             the robot bridge)\n",
+            secret.display(),
+            public.display()
+        )
+    );
+    let key = lac_wire::signing::read_signing_key(&secret).expect("a secret key file");
+    let read_public = lac_wire::signing::read_verifying_key(&public).expect("a public key file");
+    assert_eq!(key.verifying_key(), read_public);
+
+    let again = lac(&["keygen", "--out", out_arg, "--name", "lab"]);
+    assert_eq!(again.status.code(), Some(1));
+    assert_eq!(
+        stderr(&again),
+        format!(
+            "error: {}: exists already; remove it or choose another name\n",
+            secret.display()
+        )
+    );
+    let unchanged = lac_wire::signing::read_signing_key(&secret).expect("still there");
+    assert_eq!(unchanged.to_bytes(), key.to_bytes());
 }
 
 #[test]

@@ -35,7 +35,19 @@ fn setup(name: &str) -> (PathBuf, PathBuf) {
         ),
     )
     .expect("config");
+    // The learner signs its weights with a key from `lac keygen`, as it does for a robot bridge.
+    let keygen = lac()
+        .args(["keygen", "--out"])
+        .arg(dir.join("keys"))
+        .output()
+        .expect("lac keygen runs");
+    assert!(keygen.status.success(), "lac keygen: {keygen:?}");
     (dir, config)
+}
+
+/// The secret key `setup` made in `dir`.
+fn signing_key(dir: &Path) -> PathBuf {
+    dir.join("keys/learner.key")
 }
 
 /// A child process killed when the test ends, however it ends.
@@ -75,15 +87,14 @@ impl Proc {
 }
 
 fn learner(config: &Path, port: u16, out: &Path, steps: u64) -> Proc {
+    let keys = config.parent().expect("the config's directory");
     let child = lac()
         .arg("--config")
         .arg(config)
-        .args([
-            "learner",
-            "--listen",
-            &format!("tcp/127.0.0.1:{port}"),
-            "--out",
-        ])
+        .arg("learner")
+        .arg("--signing-key")
+        .arg(signing_key(keys))
+        .args(["--listen", &format!("tcp/127.0.0.1:{port}"), "--out"])
         .arg(out)
         .args(["--steps", &steps.to_string(), "--eval-every", "0"])
         .args(["--checkpoint-every", "0.5", "--weights-every", "20"])
@@ -168,7 +179,8 @@ fn two_actors_train_with_the_learner_over_loopback() {
     let child = lac()
         .arg("--config")
         .arg(&config)
-        .args(["train", "--steps", "1500", "--actors", "2"])
+        .args(["train", "--steps", "1500", "--actors", "2", "--signing-key"])
+        .arg(signing_key(&dir))
         .args(["--listen", &format!("tcp/127.0.0.1:{port}"), "--out"])
         .arg(&out)
         .args(["--eval-every", "1000", "--eval-episodes", "2"])
@@ -399,11 +411,19 @@ fn a_killed_actor_rejoins_and_a_restarted_learner_resumes() {
     let port = lac_transport::free_loopback_port();
     let out = dir.join("run");
     let mut first = learner(&config, port, &out, 1_000_000);
-    let (watch, _session) = Watch::new(port);
+    let (watch, session) = Watch::new(port);
     let mut a = actor(&config, port, 0);
     let before = watch.until(Duration::from_secs(90), "updates and weights", |t| {
         t.updates > 200 && t.weights_version > 0
     });
+    // The weights a late joiner (a robot bridge) fetches carry the learner's signature.
+    let latest = lac_transport::fetch_latest(&session, &keys::weights(RUN), Duration::from_secs(5))
+        .expect("fetch")
+        .expect("the learner serves its latest weights");
+    let weights = lac_wire::msg::decode_weights(&latest).expect("weights decode");
+    let public =
+        lac_wire::signing::read_verifying_key(&dir.join("keys/learner.pub")).expect("public key");
+    assert_eq!(lac_wire::signing::verify(&weights, &public), Ok(()));
     // SIGKILL mid-episode: whatever was unsent is lost, nothing partial is stored.
     a.0.kill().expect("SIGKILL");
     a.0.wait().expect("reaped");

@@ -355,7 +355,6 @@ impl PegInHoleEnv {
     }
 }
 
-/// The observation of `episode` with force history `forces`.
 /// The planner's target this step, from the peg's pose by the arms' kinematics (`object`): a
 /// funnel over the nominal hole, not a gate.
 ///
@@ -404,6 +403,7 @@ fn sample(episode: &Episode) -> LowLevelSample {
     }
 }
 
+/// The observation of `episode` with force history `forces`.
 fn observe(episode: &Episode, forces: Vec<f64>, episode_steps: usize) -> Observation {
     let chain = episode.scene.chain();
     let m = &episode.measured;

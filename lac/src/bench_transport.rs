@@ -639,8 +639,11 @@ fn weights_latency(b: &Bench<'_>, policy: &Policy) -> Result<Latency> {
     let rounds = ((b.seconds * 40.0).round() as usize).clamp(ROUNDS.0, ROUNDS.1);
     let key = keys::weights(&b.run);
     let publisher = lac_transport::reliable_publisher(b.router, &key)?;
+    // Signed, as the learner's are when the robot bridge listens.
+    let signing_key = lac_wire::signing::generate()?;
     let message = |version: u64| {
-        weights_message(policy, version, 0).context("cannot encode the policy's weights")
+        weights_message(policy, version, 0, Some(&signing_key))
+            .context("cannot encode the policy's weights")
     };
     let bytes = message(0)?.len();
     let flags = Flags::default();

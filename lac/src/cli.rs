@@ -49,8 +49,9 @@ pub enum Command {
     Bridge(Pending),
     /// Run a simulated UR controller for the bridge (not built yet)
     UrSim(Pending),
-    /// Generate keys for the bridge (not built yet)
-    Keygen(Pending),
+    /// Write an ed25519 key pair: the learner signs weights with the secret key, the robot
+    /// bridge runs only weights that verify against the public one
+    Keygen(KeygenArgs),
     /// Check or show the config
     #[command(subcommand)]
     Config(ConfigCommand),
@@ -72,6 +73,17 @@ pub struct Pending {
     /// Arguments for the subcommand to come.
     #[arg(trailing_var_arg = true, allow_hyphen_values = true, hide = true)]
     pub args: Vec<String>,
+}
+
+/// `lac keygen`.
+#[derive(Args, Debug)]
+pub struct KeygenArgs {
+    /// Directory to write the key pair in.
+    #[arg(long, default_value = "keys")]
+    pub out: PathBuf,
+    /// File name of the pair: <OUT>/<NAME>.key (secret, mode 0600) and <OUT>/<NAME>.pub.
+    #[arg(long, default_value = "learner")]
+    pub name: String,
 }
 
 /// `lac plot`.
@@ -254,6 +266,10 @@ pub struct TrainArgs {
     /// Do not start the dashboard (distributed trainer).
     #[arg(long)]
     pub no_dashboard: bool,
+    /// The learner signs every weights message with this secret key (`lac keygen`), as the
+    /// robot bridge requires (distributed trainer) [default: unsigned]
+    #[arg(long, value_name = "FILE", conflicts_with = "local")]
+    pub signing_key: Option<PathBuf>,
     /// Where the dashboard serves HTTP (distributed trainer).
     #[arg(long, default_value = DEFAULT_DASHBOARD, conflicts_with = "no_dashboard")]
     pub dashboard_listen: std::net::SocketAddr,
@@ -332,6 +348,10 @@ pub struct LearnerArgs {
     /// Inserted transitions the learner may run ahead of its updates before it pauses actors.
     #[arg(long, default_value_t = 2_000)]
     pub max_insert_lead: u64,
+    /// Sign every weights message with this secret key (`lac keygen`), as the robot bridge
+    /// requires [default: unsigned]
+    #[arg(long, value_name = "FILE")]
+    pub signing_key: Option<PathBuf>,
     /// Zenoh settings.
     #[command(flatten)]
     pub zenoh: ZenohArgs,

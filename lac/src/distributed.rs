@@ -93,6 +93,11 @@ pub fn learner(args: &LearnerArgs, config: Option<&Path>) -> Result<ExitCode> {
         params,
         spaces,
         seed,
+        signing_key: args
+            .signing_key
+            .as_deref()
+            .map(lac_wire::signing::read_signing_key)
+            .transpose()?,
     };
     let mut service = Service::start(service_cfg)?;
     tracing::info!(dir = %dir.display(), inserted = service.inserted(), "learner started");
@@ -210,6 +215,11 @@ pub fn train(args: &TrainArgs, config: Option<&Path>) -> Result<ExitCode> {
         .args(["--eval-seed", &args.eval_seed.to_string()]);
     if let Some(steps) = args.steps {
         learner.args(["--steps", &steps.to_string()]);
+    }
+    if let Some(key) = &args.signing_key {
+        // Read here first, so a wrong file fails the launch rather than the learner alone.
+        lac_wire::signing::read_signing_key(key)?;
+        learner.arg("--signing-key").arg(key);
     }
     let mut children = vec![ChildGuard {
         name: "learner".into(),

@@ -53,8 +53,21 @@ fn run() -> Result<ExitCode> {
         Command::Bench(args) => bench::run(&args, cli.config.as_deref()),
         Command::Bridge(p) => not_built("bridge", "issue 8: robot bridge", p),
         Command::UrSim(p) => not_built("ur-sim", "issue 8: robot bridge", p),
-        Command::Keygen(p) => not_built("keygen", "issue 8: robot bridge", p),
+        Command::Keygen(args) => keygen(&args),
     }
+}
+
+/// `lac keygen`: a new key pair, never over an existing one.
+fn keygen(args: &cli::KeygenArgs) -> Result<ExitCode> {
+    let key = lac_wire::signing::generate()?;
+    let (secret, public) = lac_wire::signing::write_key_pair(&args.out, &args.name, &key)?;
+    print(format_args!(
+        "secret key: {} (give it to the learner: --signing-key)\npublic key: {} (give it to \
+         the robot bridge)",
+        secret.display(),
+        public.display()
+    ))?;
+    Ok(ExitCode::SUCCESS)
 }
 
 /// `lac config check` and `lac config show`.

@@ -18,9 +18,10 @@
 //! # Weights and versions
 //! The policy version is the learner's update count: it only grows, across restarts too (a
 //! restarted learner resumes from its checkpoint). The learner publishes the actor's weights
-//! every `weights_every` updates, reliably and with congestion control Block, and a queryable
-//! answers late joiners with the latest. While it runs it holds a liveliness token on
-//! [`keys::learner_alive`]; actors wait between episodes while that token is gone.
+//! every `weights_every` updates (signed when the service has a key), reliably and with
+//! congestion control Block, and a queryable answers late joiners with the latest. While it
+//! runs it holds a liveliness token on [`keys::learner_alive`]; actors wait between episodes
+//! while that token is gone.
 
 use std::collections::BTreeMap;
 use std::io::Write as _;
@@ -35,6 +36,7 @@ use lac_wire::msg::{
     self, ActorLag, Control, EvalTelemetry, LearnerTelemetry, Telemetry, TransitionBatch,
     WireSpaces,
 };
+use lac_wire::signing::SigningKey;
 
 use crate::config::{Algorithm, LearnerParams};
 use crate::error::{CheckpointError, LearnerError};
@@ -96,6 +98,9 @@ pub struct ServiceConfig {
     pub stats_every: Duration,
     /// Inserted transitions between evaluations (0: never).
     pub eval_every: u64,
+    /// The key every weights message is signed with (`lac keygen`), or `None` to publish
+    /// unsigned weights (which the robot bridge refuses).
+    pub signing_key: Option<SigningKey>,
 }
 
 /// A deterministic evaluation of a policy, run by the caller (the learner crate knows no
@@ -178,7 +183,8 @@ pub fn wire_spaces(spaces: &Spaces) -> WireSpaces {
     }
 }
 
-/// The weights message of `policy` at `version` after `updates` updates.
+/// The weights message of `policy` at `version` after `updates` updates, signed with `key` if
+/// one is given.
 ///
 /// # Errors
 /// A non-finite weight.
@@ -186,18 +192,22 @@ pub fn weights_message(
     policy: &Policy,
     version: u64,
     updates: u64,
+    key: Option<&SigningKey>,
 ) -> Result<Vec<u8>, CheckpointError> {
     let algorithm = match policy.algorithm() {
         Algorithm::Sac => "sac",
         Algorithm::Td3 => "td3",
     };
-    let weights = msg::Weights::new(
+    let mut weights = msg::Weights::new(
         version,
         updates,
         algorithm,
         wire_spaces(&policy.spaces()),
         policy.to_safetensors()?,
     );
+    if let Some(key) = key {
+        lac_wire::signing::sign(&mut weights, key);
+    }
     Ok(msg::encode_weights(&weights))
 }
 
@@ -509,7 +519,12 @@ impl Service {
     fn broadcast(&mut self) -> Result<(), ServiceError> {
         self.policy.sync(&self.learner);
         let version = self.learner.updates();
-        let bytes = weights_message(&self.policy, version, self.learner.updates())?;
+        let bytes = weights_message(
+            &self.policy,
+            version,
+            self.learner.updates(),
+            self.cfg.signing_key.as_ref(),
+        )?;
         self.latest.set(bytes.clone());
         self.put(&self.weights_pub, bytes)?;
         self.weights_version = Some(version);

@@ -3,6 +3,8 @@
 //! - [`rtde`]: the RTDE protocol (version 2) as bytes and types: packages, recipes, values, and a
 //!   framing reader robust to partial reads.
 //! - [`client`]: a blocking RTDE client over TCP, as the bridge uses it against each arm.
+//! - [`hotswap`]: weights messages checked off the control thread (signature, version, shapes,
+//!   finite values) and swapped in between two control cycles without waiting or allocating.
 //! - [`safety`]: the safety supervisor, composable limiters that hold or stop the command path,
 //!   with arm / disarm and a dry run.
 //! - [`emulator`]: a UR e-Series controller emulator, the server side of the same protocol plus a
@@ -42,5 +44,6 @@
 
 pub mod client;
 pub mod emulator;
+pub mod hotswap;
 pub mod rtde;
 pub mod safety;

@@ -1,7 +1,8 @@
 //! What crosses a process boundary in LAC: the TOML config schema and its validation, the
 //! hand-written conversion from it to the controller's parameter types ([`setup`]), and the
 //! messages of distributed training ([`msg`]: versioned binary transitions and weights, JSON
-//! telemetry, heartbeats and control) with the Zenoh key expressions they travel on ([`keys`]).
+//! telemetry, heartbeats and control) with the Zenoh key expressions they travel on ([`keys`]),
+//! and the ed25519 signatures on weights with their key files ([`signing`]).
 //!
 //! Every LAC process reads the same config file, `configs/lac.toml`, through [`config::load`],
 //! which parses it into a typed [`config::Config`] and validates it once: unknown keys, values out
@@ -23,3 +24,4 @@ pub mod config;
 pub mod keys;
 pub mod msg;
 pub mod setup;
+pub mod signing;

@@ -428,8 +428,9 @@ pub struct Weights {
     pub sha256: [u8; 32],
     /// The actor network's weights as a safetensors file, under the learner's checkpoint names.
     pub safetensors: Vec<u8>,
-    /// An ed25519 signature over `sha256`; `None` until signing exists. Decoding does not check
-    /// it.
+    /// The learner's ed25519 signature over the version, the update count and `sha256` (see
+    /// [`crate::signing`]), or `None` from a learner without a key. Decoding does not check it:
+    /// the robot bridge does, the other subscribers ignore it.
     pub signature: Option<Vec<u8>>,
 }
 

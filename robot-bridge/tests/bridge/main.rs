@@ -1,8 +1,9 @@
 //! The robot bridge's one integration-test binary: the RTDE codec, then the client against the
-//! emulator over loopback TCP, and the safety supervisor.
+//! emulator over loopback TCP, the safety supervisor and hot-swap.
 
 mod codec;
 mod emulator;
+mod hotswap;
 mod safety;
 mod standard_client;
 mod support;
