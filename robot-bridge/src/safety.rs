@@ -278,10 +278,10 @@ impl Limiter for JointVelocityLimiter {
 
     fn check(&mut self, cycle: &Cycle) -> Result<(), (Fault, Response)> {
         let from = self.last.unwrap_or(cycle.q);
-        for arm in 0..2 {
-            for joint in 0..6 {
-                let value = ((cycle.target[arm][joint] - from[arm][joint]) / cycle.dt).abs();
-                let limit = self.max_velocity[joint];
+        for (arm, (target, from)) in cycle.target.iter().zip(&from).enumerate() {
+            let steps = target.iter().zip(from.iter()).zip(self.max_velocity);
+            for (joint, ((to, from), limit)) in steps.enumerate() {
+                let value = ((to - from) / cycle.dt).abs();
                 if value.is_nan() || value > limit {
                     let fault = Fault::JointVelocity {
                         arm,
@@ -349,7 +349,7 @@ impl Limiter for ContactForceLimiter {
 
     fn check(&mut self, cycle: &Cycle) -> Result<(), (Fault, Response)> {
         let value = cycle.contact_force.norm();
-        if !(value <= self.max) {
+        if value.partial_cmp(&self.max).is_none_or(|o| o.is_gt()) {
             return Err((
                 Fault::ContactForce {
                     value,
@@ -376,7 +376,7 @@ impl Limiter for GraspForceLimiter {
 
     fn check(&mut self, cycle: &Cycle) -> Result<(), (Fault, Response)> {
         let value = cycle.grasp_force;
-        if !(value <= self.max) {
+        if value.partial_cmp(&self.max).is_none_or(|o| o.is_gt()) {
             return Err((
                 Fault::GraspForce {
                     value,
@@ -403,7 +403,7 @@ impl Limiter for FreshnessLimiter {
 
     fn check(&mut self, cycle: &Cycle) -> Result<(), (Fault, Response)> {
         for (arm, &age) in cycle.state_age.iter().enumerate() {
-            if !(age <= self.max_age) {
+            if age.partial_cmp(&self.max_age).is_none_or(|o| o.is_gt()) {
                 let fault = Fault::StaleState {
                     arm,
                     age,
