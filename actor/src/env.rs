@@ -215,6 +215,15 @@ impl EnvParams {
         let z = c.z + 0.5 * self.target_box.z + self.scene.hole.depth + self.start_clearance;
         Isometry3::translation(c.x, c.y, z)
     }
+
+    /// The hole's mouth for a fully inserted peg centroid at `goal`, before any hole error: the
+    /// fully inserted tip rests on the bottom, so the mouth is a bore's depth above it, upright.
+    /// The nominal episode's hole is `nominal_mouth(&target_center)`.
+    pub fn nominal_mouth(&self, goal: &Vector3<f64>) -> Isometry3<f64> {
+        let tip = goal + self.scene.peg.tip();
+        let mouth = tip + Vector3::new(0.0, 0.0, self.scene.hole.depth);
+        Isometry3::from_parts(Translation3::from(mouth), UnitQuaternion::identity())
+    }
 }
 
 /// What one reset drew.
@@ -343,12 +352,11 @@ impl PegInHoleEnv {
         };
         let mount = p.mounts[rng.random_range(0..p.mounts.len())];
         let goal = Isometry3::translation(target.x, target.y, target.z);
-        // The fully inserted tip rests on the bottom: the mouth is a bore's depth above it.
-        let tip = target + p.scene.peg.tip();
-        let mouth = tip + Vector3::new(0.0, 0.0, p.scene.hole.depth) + hole_error;
+        let mut hole = p.nominal_mouth(&target);
+        hole.translation.vector += hole_error;
         EpisodeSetup {
             goal,
-            hole: Isometry3::from_parts(Translation3::from(mouth), UnitQuaternion::identity()),
+            hole,
             hole_error,
             mount,
         }
