@@ -21,8 +21,14 @@ pub trait ArmModel: Send {
     /// Joint velocities, rad/s.
     fn joint_velocities(&self) -> Joints;
     /// The true wrench at the tool centre point, base frame, `[force; torque]` (N, N·m), before
-    /// the sensor's noise.
+    /// the sensor's noise: what `actual_TCP_force` reads, the wrench the environment applies to
+    /// the tool, torque about the TCP.
     fn tcp_wrench(&self) -> [f64; 6];
+    /// Why the model can no longer follow commands (its physics diverged), if it cannot: the
+    /// controller trips a protective stop naming it. None by default.
+    fn fault(&self) -> Option<&str> {
+        None
+    }
 }
 
 /// Parameters of [`KinematicArm`].

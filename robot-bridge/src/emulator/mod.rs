@@ -11,10 +11,11 @@
 //! - the dashboard server ([`dashboard`], 29999): power, brakes, play and stop, modes.
 //!
 //! The arm itself is an [`arm::ArmModel`] stepped every 2 ms; [`arm::KinematicArm`] tracks servo
-//! targets within the UR5e's joint speed limits. `actual_TCP_pose` comes from
-//! `controller::ur` forward kinematics in the UR base frame (DH frame 0 turned by π about z), the
-//! force sensor adds seeded Gaussian noise to the model's wrench, and a protective stop trips on a
-//! joint target outside the UR5e's limits, a measured force over the limit, or on request.
+//! targets within the UR5e's joint speed limits with no contact. `actual_TCP_pose` comes from
+//! `controller::ur` forward kinematics in the UR base frame (DH frame 0 turned by π about z) to
+//! the configured TCP, the force sensor adds seeded Gaussian noise to the model's wrench, and a
+//! protective stop trips on a joint target outside the UR5e's limits, a measured force over the
+//! limit, a fault of the arm model, or on request.
 //!
 //! Every listener must be on a loopback address: anything else is refused before binding.
 
@@ -28,6 +29,7 @@ pub mod variables;
 use crate::rtde::ControllerVersion;
 use arm::{ArmModel, KinematicArm, KinematicArmParams};
 use controller::ur::{JointLimits, Joints};
+use nalgebra::Isometry3;
 use state::ControllerState;
 pub use state::{RobotMode, RuntimeState, SafetyMode};
 use std::io;
@@ -95,6 +97,9 @@ pub struct EmulatorConfig {
     pub version: ControllerVersion,
     /// Joint positions at start, rad.
     pub initial_q: [f64; 6],
+    /// The tool centre point in the flange frame (what `set_tcp` sets on a real controller):
+    /// `actual_TCP_pose` is this point's pose, and `actual_TCP_force` its torque is about it.
+    pub tcp: Isometry3<f64>,
     /// The default arm model's parameters.
     pub arm: KinematicArmParams,
     /// Delay from an input data package's arrival to its registers changing.
@@ -111,7 +116,8 @@ pub struct EmulatorConfig {
 
 impl EmulatorConfig {
     /// A controller on `ip` (a loopback address) with free ports, e-Series version 5.15.2,
-    /// the UR5e at a bent home pose, 0.3 N / 0.01 N·m sensor noise, no latency.
+    /// the UR5e at a bent home pose, the TCP at the flange, 0.3 N / 0.01 N·m sensor noise, no
+    /// latency.
     pub fn on_loopback(ip: Ipv4Addr) -> Self {
         let addr = SocketAddr::from((ip, 0));
         Self {
@@ -125,6 +131,7 @@ impl EmulatorConfig {
                 build: 0,
             },
             initial_q: [0.0, -1.57, 1.57, -1.57, -1.57, 0.0],
+            tcp: Isometry3::identity(),
             arm: KinematicArmParams::default(),
             command_latency: Duration::ZERO,
             force_noise: [0.3, 0.01],
@@ -134,9 +141,19 @@ impl EmulatorConfig {
         }
     }
 
-    /// Checks every number: joints finite and inside the UR5e's limits, rates and limits
-    /// positive, noise non-negative, all finite.
+    /// Checks every address and number: every server on a loopback address, joints finite and
+    /// inside the UR5e's limits, the TCP finite, rates and limits positive, noise non-negative,
+    /// all finite.
     pub fn validate(&self) -> Result<(), EmulatorError> {
+        for (server, addr) in [
+            ("RTDE server", self.rtde),
+            ("script port", self.script),
+            ("dashboard server", self.dashboard),
+        ] {
+            if !addr.ip().is_loopback() {
+                return Err(EmulatorError::NotLoopback { server, addr });
+            }
+        }
         let bad = |field, value: f64, reason| {
             Err(EmulatorError::InvalidConfig {
                 field,
@@ -153,6 +170,13 @@ impl EmulatorConfig {
                     "must be finite and inside the UR5e's joint limits",
                 );
             }
+        }
+        let tcp = self.tcp.translation.vector.iter();
+        if let Some(x) = tcp
+            .chain(self.tcp.rotation.coords.iter())
+            .find(|x| !x.is_finite())
+        {
+            return bad("tcp", *x, "must be finite");
         }
         let positive = [
             ("arm.time_constant", self.arm.time_constant),

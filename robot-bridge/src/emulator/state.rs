@@ -111,7 +111,7 @@ impl ControllerState {
         let q = arm.joints();
         Self {
             arm,
-            kinematics: Ur5e::new(ur_base, Isometry3::identity()),
+            kinematics: Ur5e::new(ur_base, config.tcp),
             robot_mode: if config.start_running {
                 RobotMode::Running
             } else {
@@ -139,7 +139,8 @@ impl ControllerState {
         }
     }
 
-    /// One control period: due inputs applied, watchdog checked, the arm stepped, the sensor read.
+    /// One control period: due inputs applied, watchdog checked, the arm stepped (a fault of its
+    /// model trips a protective stop), the sensor read.
     pub(crate) fn tick(&mut self, dt: f64) {
         self.time += dt;
         self.ticks += 1;
@@ -152,6 +153,12 @@ impl ControllerState {
         }
         let command = self.command();
         self.arm.step(dt, &command);
+        if self.safety_mode == SafetyMode::Normal
+            && let Some(fault) = self.arm.fault()
+        {
+            let reason = format!("arm model fault: {fault}");
+            self.protective_stop(reason);
+        }
         self.target = match command {
             ArmCommand::Servo(q) => q,
             ArmCommand::Hold => self.arm.joints(),

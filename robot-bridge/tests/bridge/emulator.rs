@@ -646,11 +646,16 @@ fn the_emulator_refuses_to_listen_beyond_loopback() {
         Ipv4Addr::new(10, 0, 0, 1),
         Ipv4Addr::new(192, 168, 1, 2),
     ] {
-        let err = Emulator::start(EmulatorConfig {
+        let config = EmulatorConfig {
             dashboard: SocketAddr::from((ip, 0)),
             ..support::config()
-        })
-        .unwrap_err();
+        };
+        // Validation alone refuses it, so a caller starting two controllers can check both
+        // before either listens.
+        assert!(
+            matches!(config.validate(), Err(EmulatorError::NotLoopback { addr, .. }) if addr.ip() == ip)
+        );
+        let err = Emulator::start(config).unwrap_err();
         assert!(
             matches!(
                 err,
@@ -660,6 +665,36 @@ fn the_emulator_refuses_to_listen_beyond_loopback() {
                 }
             ),
             "{err}"
+        );
+    }
+}
+
+#[test]
+fn actual_tcp_pose_is_the_configured_tool_centre_point() {
+    let tool = Isometry3::from_parts(
+        Translation3::new(0.01, -0.02, 0.1),
+        UnitQuaternion::from_axis_angle(&Vector3::x_axis(), 0.3),
+    );
+    let emulator = support::start(EmulatorConfig {
+        tcp: tool,
+        ..support::config()
+    });
+    let mut client = connect(emulator.rtde_addr());
+    client.setup_outputs(&STATE_OUTPUTS, 500.0).unwrap();
+    client.start().unwrap();
+    let s = state(&mut client);
+    let ur_base = Isometry3::from_parts(
+        Translation3::identity(),
+        UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::PI),
+    );
+    let pose = Ur5e::new(ur_base, tool).forward(&Joints::from_row_slice(&s.actual_q));
+    let (p, r) = (pose.translation.vector, pose.rotation.scaled_axis());
+    let expected = [p.x, p.y, p.z, r.x, r.y, r.z];
+    for (got, want) in s.actual_tcp_pose.iter().zip(expected) {
+        assert!(
+            (got - want).abs() < 1e-9,
+            "{:?} vs {expected:?}",
+            s.actual_tcp_pose
         );
     }
 }
@@ -753,10 +788,13 @@ fn an_invalid_config_is_refused_before_anything_listens() {
     elbow.initial_q[2] = 3.5;
     let mut noise = support::config();
     noise.force_noise[1] = -1.0;
+    let mut tcp = support::config();
+    tcp.tcp.translation.z = f64::NAN;
     for (config, field) in [
         (nan_arm, "arm.time_constant"),
         (elbow, "initial_q"),
         (noise, "force_noise"),
+        (tcp, "tcp"),
     ] {
         match Emulator::start(config) {
             Err(EmulatorError::InvalidConfig { field: f, .. }) => assert_eq!(f, field),
