@@ -8,7 +8,9 @@
 //! - [`safety`]: the safety supervisor, composable limiters that hold or stop the command path,
 //!   with arm / disarm and a dry run.
 //! - [`emulator`]: a UR e-Series controller emulator, the server side of the same protocol plus a
-//!   script port and a dashboard server, to test the bridge without robots.
+//!   script port and a dashboard server, to test the bridge without robots; with
+//!   [`emulator::coupled`], two of them share one simulated scene in which both arms hold the
+//!   peg.
 //!
 //! A client reading one emulated arm's state over loopback:
 //!

@@ -11,15 +11,17 @@
 //! - the dashboard server ([`dashboard`], 29999): power, brakes, play and stop, modes.
 //!
 //! The arm itself is an [`arm::ArmModel`] stepped every 2 ms; [`arm::KinematicArm`] tracks servo
-//! targets within the UR5e's joint speed limits with no contact. `actual_TCP_pose` comes from
-//! `controller::ur` forward kinematics in the UR base frame (DH frame 0 turned by π about z) to
-//! the configured TCP, the force sensor adds seeded Gaussian noise to the model's wrench, and a
-//! protective stop trips on a joint target outside the UR5e's limits, a measured force over the
-//! limit, a fault of the arm model, or on request.
+//! targets within the UR5e's joint speed limits with no contact, and [`coupled`] puts both arms
+//! in one rapier scene holding the peg, so that two controllers feel each other through it.
+//! `actual_TCP_pose` comes from `controller::ur` forward kinematics in the UR base frame (DH
+//! frame 0 turned by π about z) to the configured TCP, the force sensor adds seeded Gaussian
+//! noise to the model's wrench, and a protective stop trips on a joint target outside the UR5e's
+//! limits, a measured force over the limit, a fault of the arm model, or on request.
 //!
 //! Every listener must be on a loopback address: anything else is refused before binding.
 
 pub mod arm;
+pub mod coupled;
 pub mod dashboard;
 pub mod rtde_server;
 pub mod script;

@@ -4,11 +4,12 @@
 
 use super::EmulatorConfig;
 use super::arm::{ArmCommand, ArmModel};
+use super::coupled::ur_base;
 use super::script::{ServoProgram, WatchdogAction};
 use super::variables::{Input, Output, REGISTERS};
 use crate::rtde::Value;
 use controller::ur::{JointLimits, Joints, Ur5e};
-use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Vector3};
 use rand::rngs::StdRng;
 use rand::{RngExt, SeedableRng};
 use std::collections::{HashMap, VecDeque};
@@ -104,14 +105,10 @@ pub(crate) struct ControllerState {
 
 impl ControllerState {
     pub(crate) fn new(config: &EmulatorConfig, arm: Box<dyn ArmModel>) -> Self {
-        let ur_base = Isometry3::from_parts(
-            Translation3::identity(),
-            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::PI),
-        );
         let q = arm.joints();
         Self {
             arm,
-            kinematics: Ur5e::new(ur_base, config.tcp),
+            kinematics: Ur5e::new(ur_base(&Isometry3::identity()), config.tcp),
             robot_mode: if config.start_running {
                 RobotMode::Running
             } else {

@@ -1,7 +1,9 @@
 //! The robot bridge's one integration-test binary: the RTDE codec, then the client against the
-//! emulator over loopback TCP, the safety supervisor and hot-swap.
+//! emulator over loopback TCP, both emulated arms coupled in one scene, the safety supervisor
+//! and hot-swap.
 
 mod codec;
+mod coupled;
 mod emulator;
 mod hotswap;
 mod safety;
