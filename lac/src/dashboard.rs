@@ -22,7 +22,7 @@ pub fn run(args: &DashboardArgs) -> Result<ExitCode> {
             bail!("--run {run:?}: a run name is 1-64 characters of [a-z0-9_-]");
         }
     }
-    let stop = crate::distributed::stop_flag(&args.zenoh)?;
+    let stop = crate::distributed::stop_flag(args.zenoh.parent_pid)?;
     let cfg = DashboardConfig {
         listen: args.listen,
         transport: TransportConfig {

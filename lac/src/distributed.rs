@@ -23,13 +23,13 @@ use learner::{LearnerParams, Policy, evaluate};
 use crate::cli::{ActorArgs, LearnerArgs, TrainArgs, ZenohArgs};
 use crate::{config_file, print};
 
-/// A flag set by SIGINT, SIGTERM, or the parent process going away.
-pub(crate) fn stop_flag(zenoh: &ZenohArgs) -> Result<Arc<AtomicBool>> {
+/// A flag set by SIGINT, SIGTERM, or the process `parent_pid` (`--parent-pid`) going away.
+pub(crate) fn stop_flag(parent_pid: Option<u32>) -> Result<Arc<AtomicBool>> {
     let stop = Arc::new(AtomicBool::new(false));
     let on_signal = Arc::clone(&stop);
     ctrlc::set_handler(move || on_signal.store(true, Ordering::SeqCst))
         .context("cannot install the SIGINT/SIGTERM handler")?;
-    if let Some(parent) = zenoh.parent_pid {
+    if let Some(parent) = parent_pid {
         let orphaned = Arc::clone(&stop);
         std::thread::spawn(move || {
             while std::os::unix::process::parent_id() == parent {
@@ -63,7 +63,7 @@ fn run_dir(out: Option<&PathBuf>, run: &str, seed: u64) -> PathBuf {
 pub fn learner(args: &LearnerArgs, config: Option<&Path>) -> Result<ExitCode> {
     let path = config_file::locate(config)?;
     let cfg = lac_wire::config::load(&path)?;
-    let stop = stop_flag(&args.zenoh)?;
+    let stop = stop_flag(args.zenoh.parent_pid)?;
     let seed = args.seed.unwrap_or(cfg.run.seed);
     let params = LearnerParams::from_config(&cfg.sac);
     let env_params = EnvParams::from_config(&cfg, Scenario::NOMINAL);
@@ -126,7 +126,7 @@ pub fn learner(args: &LearnerArgs, config: Option<&Path>) -> Result<ExitCode> {
 pub fn actor(args: &ActorArgs, config: Option<&Path>) -> Result<ExitCode> {
     let path = config_file::locate(config)?;
     let cfg = lac_wire::config::load(&path)?;
-    let stop = stop_flag(&args.zenoh)?;
+    let stop = stop_flag(args.zenoh.parent_pid)?;
     if args.batch_len == 0 {
         bail!("--batch-len must be at least 1");
     }
