@@ -1,15 +1,21 @@
-//! End-to-end tests of the `lac` binary: help, `config check`, and the not-built subcommands.
+//! End-to-end tests of the `lac` binary: help, `config check`, the not-built subcommands, the
+//! short runs of the built ones, and `lac ur-sim` serving two controllers until SIGTERM.
 
+use std::io::{BufRead, BufReader};
+use std::net::{Ipv4Addr, SocketAddr, TcpListener, TcpStream};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::{Child, Command, Output, Stdio};
 use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+use robot_bridge::client::{ClientConfig, RobotState, RtdeClient, STATE_OUTPUTS};
 
 /// Each subcommand not built yet and the one line it prints.
-const NOT_BUILT: [(&str, &str); 4] = [
+const NOT_BUILT: [(&str, &str); 3] = [
     ("report", "issue 6: recordings and reports"),
     ("bench bridge", "issue 8: robot bridge"),
     ("bridge", "issue 8: robot bridge"),
-    ("ur-sim", "issue 8: robot bridge"),
 ];
 
 fn workspace_root() -> &'static Path {
@@ -108,6 +114,7 @@ fn help_lists_every_subcommand() {
         "replay",
         "plot",
         "keygen",
+        "ur-sim",
     ]) {
         assert!(
             help.lines()
@@ -450,4 +457,202 @@ fn bench_transport_prints_its_figures() {
     let ratio = number("env_steps_per_s_2_actors") / number("env_steps_per_s_1_actor");
     assert!((number("actors_scaling") - ratio).abs() < 1e-9, "{report}");
     assert!(report["transitions_target_met"].is_boolean(), "{report}");
+}
+
+/// A port N with N to N+5 free on 127.0.0.1, as far as binding each of them now tells.
+fn free_port_range() -> u16 {
+    for _ in 0..100 {
+        let base = lac_transport::free_loopback_port();
+        let free = base < u16::MAX - 6
+            && (0..6).all(|i| TcpListener::bind((Ipv4Addr::LOCALHOST, base + i)).is_ok());
+        if free {
+            return base;
+        }
+    }
+    panic!("no six consecutive free ports on 127.0.0.1");
+}
+
+/// A running `lac` process, killed if still running when dropped, and its stdout's lines.
+struct Running {
+    child: Child,
+    lines: mpsc::Receiver<String>,
+}
+
+impl Running {
+    fn start(args: &[&str]) -> Running {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_lac"))
+            .args(args)
+            .current_dir(workspace_root())
+            .env_remove("RUST_LOG")
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("lac starts");
+        let stdout = child.stdout.take().expect("piped stdout");
+        let (tx, lines) = mpsc::channel();
+        std::thread::spawn(move || {
+            for line in BufReader::new(stdout).lines().map_while(Result::ok) {
+                if tx.send(line).is_err() {
+                    break;
+                }
+            }
+        });
+        Running { child, lines }
+    }
+
+    /// The next line on stdout, waiting up to a minute (a cold start on a loaded machine).
+    fn line(&self) -> String {
+        self.lines
+            .recv_timeout(Duration::from_secs(60))
+            .expect("a line on stdout within a minute")
+    }
+
+    /// Sends SIGTERM and waits up to 10 s for the exit code.
+    fn terminate(mut self) -> Option<i32> {
+        let pid = nix::unistd::Pid::from_raw(self.child.id() as i32);
+        nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGTERM).expect("SIGTERM");
+        let deadline = Instant::now() + Duration::from_secs(10);
+        loop {
+            if let Some(status) = self.child.try_wait().expect("waitable") {
+                return status.code();
+            }
+            assert!(
+                Instant::now() < deadline,
+                "lac did not exit within 10 s of SIGTERM"
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+}
+
+impl Drop for Running {
+    fn drop(&mut self) {
+        if matches!(self.child.try_wait(), Ok(None)) {
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+        }
+    }
+}
+
+/// The shipped config's nominal environment, whose scene `lac ur-sim` builds.
+fn nominal_env() -> actor::env::EnvParams {
+    let cfg = lac_wire::config::load(&workspace_root().join("configs/lac.toml")).expect("config");
+    actor::env::EnvParams::from_config(&cfg, actor::env::Scenario::NOMINAL)
+}
+
+/// Both arms' joints holding the peg at the nominal episode's start, on the layout's elbow-up
+/// branch: where `lac ur-sim` starts them.
+fn start_joints() -> [[f64; 6]; 2] {
+    let env = nominal_env();
+    let q = env
+        .scene
+        .layout
+        .joints_for(&env.start_pose())
+        .expect("reachable");
+    q.map(|q| std::array::from_fn(|j| q[j]))
+}
+
+/// The next state package of `client`.
+fn state(client: &mut RtdeClient) -> RobotState {
+    let package = client.receive().expect("a state package");
+    RobotState::from_values(client.output_recipe().unwrap(), &package.values).unwrap()
+}
+
+/// Starts `lac ur-sim --port-base N` plus `extra`, checks the two lines naming each arm's three
+/// addresses, and returns the process with an RTDE client streaming each arm's state.
+fn ur_sim_on_free_ports(extra: &[&str]) -> (Running, u16, [RtdeClient; 2]) {
+    let base = free_port_range();
+    let base_s = base.to_string();
+    let mut args = vec!["ur-sim", "--port-base", &base_s];
+    args.extend_from_slice(extra);
+    let sim = Running::start(&args);
+    for arm in 0..2u16 {
+        let at = |i: u16| SocketAddr::from((Ipv4Addr::LOCALHOST, base + 3 * arm + i));
+        assert_eq!(
+            sim.line(),
+            format!(
+                "arm {arm}: RTDE {}, script {}, dashboard {}",
+                at(0),
+                at(1),
+                at(2)
+            )
+        );
+    }
+    let clients = [0u16, 3].map(|offset| {
+        let addr = SocketAddr::from((Ipv4Addr::LOCALHOST, base + offset));
+        let mut client = RtdeClient::connect(addr, ClientConfig::default()).expect("RTDE connects");
+        assert!(client.controller_version().unwrap().is_e_series());
+        client.setup_outputs(&STATE_OUTPUTS, 500.0).unwrap();
+        client.start().unwrap();
+        client
+    });
+    (sim, base, clients)
+}
+
+#[test]
+fn ur_sim_serves_two_coupled_controllers_until_sigterm() {
+    let (sim, base, mut clients) = ur_sim_on_free_ports(&[]);
+    let expected = start_joints();
+    let scene = nominal_env().scene;
+    let half_weight = 0.5 * scene.peg.mass * scene.gravity.abs();
+    for (arm, client) in clients.iter_mut().enumerate() {
+        let s = state(client);
+        // Powered off, as a real controller starts.
+        assert_eq!(s.robot_mode, 3, "arm {arm}");
+        // The scene's joints are f32 and sag under the peg by well under a milliradian.
+        let off = (0..6)
+            .map(|j| (s.actual_q[j] - expected[arm][j]).abs())
+            .fold(0.0, f64::max);
+        assert!(
+            off < 1e-3,
+            "arm {arm}: {:?} vs {:?}",
+            s.actual_q,
+            expected[arm]
+        );
+        // The physics is on: over 0.1 s, the tool carries its half of the peg (down along the
+        // base's z; the noise is 0.3 N).
+        let fz = (0..50)
+            .map(|_| state(client).actual_tcp_force[2])
+            .sum::<f64>()
+            / 50.0;
+        assert!((fz + half_weight).abs() < 0.3, "arm {arm}: fz {fz}");
+    }
+    // Each dashboard answers as a UR's does.
+    for offset in [2u16, 5] {
+        let stream = TcpStream::connect((Ipv4Addr::LOCALHOST, base + offset)).unwrap();
+        stream
+            .set_read_timeout(Some(Duration::from_secs(5)))
+            .unwrap();
+        let mut greeting = String::new();
+        BufReader::new(stream).read_line(&mut greeting).unwrap();
+        assert_eq!(
+            greeting.trim_end(),
+            robot_bridge::emulator::dashboard::GREETING
+        );
+    }
+    assert_eq!(sim.terminate(), Some(0));
+}
+
+#[test]
+fn ur_sim_kinematic_starts_at_the_same_joints_with_no_force() {
+    let (sim, _, mut clients) = ur_sim_on_free_ports(&["--kinematic", "--force-noise", "0"]);
+    let expected = start_joints();
+    for (arm, client) in clients.iter_mut().enumerate() {
+        let s = state(client);
+        assert_eq!(s.actual_q, expected[arm], "arm {arm}");
+        assert_eq!(&s.actual_tcp_force[..3], &[0.0; 3], "arm {arm}");
+    }
+    assert_eq!(sim.terminate(), Some(0));
+}
+
+#[test]
+fn ur_sim_refuses_a_non_loopback_address_and_names_it() {
+    let output = lac(&["ur-sim", "--ips", "192.168.1.10,127.0.0.3"]);
+    assert_eq!(output.status.code(), Some(1));
+    let err = stderr(&output);
+    assert!(
+        err.contains("192.168.1.10:30004 is not a loopback address"),
+        "{err}"
+    );
+    assert_eq!(stdout(&output), "", "nothing was started");
 }

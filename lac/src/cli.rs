@@ -47,8 +47,9 @@ pub enum Command {
     Bench(BenchArgs),
     /// Bridge a policy to the real UR5e arms (not built yet)
     Bridge(Pending),
-    /// Run a simulated UR controller for the bridge (not built yet)
-    UrSim(Pending),
+    /// Run two emulated UR e-Series controllers for the bridge, both arms and the peg in one
+    /// simulated scene (RTDE, script and dashboard servers on loopback)
+    UrSim(UrSimArgs),
     /// Write an ed25519 key pair: the learner signs weights with the secret key, the robot
     /// bridge runs only weights that verify against the public one
     Keygen(KeygenArgs),
@@ -84,6 +85,42 @@ pub struct KeygenArgs {
     /// File name of the pair: <OUT>/<NAME>.key (secret, mode 0600) and <OUT>/<NAME>.pub.
     #[arg(long, default_value = "learner")]
     pub name: String,
+}
+
+/// `lac ur-sim`.
+#[derive(Args, Debug)]
+pub struct UrSimArgs {
+    /// The two controllers' loopback addresses, arm 0's first, each on UR's standard ports
+    /// (RTDE 30004, script 30002, dashboard 29999).
+    #[arg(
+        long,
+        value_name = "IP,IP",
+        value_delimiter = ',',
+        default_value = "127.0.0.2,127.0.0.3",
+        conflicts_with = "port_base"
+    )]
+    pub ips: Vec<std::net::Ipv4Addr>,
+    /// Both controllers on 127.0.0.1 instead, on ports N to N+5 (arm 0: RTDE N, script N+1,
+    /// dashboard N+2; arm 1: N+3, N+4, N+5), for machines without 127.0.0.2.
+    #[arg(long, value_name = "N")]
+    pub port_base: Option<u16>,
+    /// Two uncoupled kinematic arms instead of the coupled scene: no physics, no contact, zero
+    /// force.
+    #[arg(long)]
+    pub kinematic: bool,
+    /// Delay from an input's arrival to its registers changing, ms.
+    #[arg(long, value_name = "MS", default_value_t = 0.0)]
+    pub latency_ms: f64,
+    /// Standard deviation of the force sensor's noise on each force component, N (torques
+    /// keep 0.01 N·m).
+    #[arg(long, value_name = "N", default_value_t = 0.3)]
+    pub force_noise: f64,
+    /// Seed of the force sensors' noise (arm 0 uses it, arm 1 the next) and of the scene.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Exit when the process with this id is gone.
+    #[arg(long, hide = true)]
+    pub parent_pid: Option<u32>,
 }
 
 /// `lac plot`.

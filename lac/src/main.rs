@@ -15,6 +15,7 @@ mod logging;
 mod plot;
 mod replay;
 mod train;
+mod ur_sim;
 
 use std::io::Write;
 use std::process::ExitCode;
@@ -52,7 +53,7 @@ fn run() -> Result<ExitCode> {
         Command::Replay(args) => replay::run(&args),
         Command::Bench(args) => bench::run(&args, cli.config.as_deref()),
         Command::Bridge(p) => not_built("bridge", "issue 8: robot bridge", p),
-        Command::UrSim(p) => not_built("ur-sim", "issue 8: robot bridge", p),
+        Command::UrSim(args) => ur_sim::run(&args, cli.config.as_deref()),
         Command::Keygen(args) => keygen(&args),
     }
 }
