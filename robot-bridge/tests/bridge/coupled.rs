@@ -1,8 +1,9 @@
 //! Both emulated controllers over one rapier scene (`emulator::coupled`): the force sensors read
 //! the peg's weight in each arm's base frame, consistent targets move the peg without squeezing
-//! it while one arm servoed alone does squeeze it, and the physics never runs ahead of either
-//! controller. Through real emulators on 127.0.0.2 and 127.0.0.3 and the RTDE client at 500 Hz,
-//! and by stepping the arm models directly. Every wait is bounded.
+//! it while one arm servoed alone does squeeze it (past the force limit: a protective stop),
+//! and the physics never runs ahead of either controller. Through real emulators on 127.0.0.2
+//! and 127.0.0.3 and the RTDE client at 500 Hz, and by stepping the arm models directly. Every
+//! wait is bounded.
 
 use crate::support::{SERVO_PROGRAM, send_program};
 use actor::env::{EnvParams, Scenario};
@@ -266,7 +267,9 @@ fn consistent_targets_move_the_peg_and_one_arm_alone_squeezes_it() {
     );
     assert!((moved.z - lift).abs() < 1e-3, "peg moved {moved:?}");
     assert!(moved.xy().norm() < 1e-3, "peg moved {moved:?}");
-    assert!(consistent < 5.0, "internal force {consistent} N");
+    // At rest the over-constrained grasp already squeezes 2.2 N; moving added under 2 N in
+    // five runs (the two controllers take a new target up to a period apart).
+    assert!(consistent < 8.0, "internal force {consistent} N");
     assert!(fastest < 1.0);
 
     // Now arm 0 alone: 2 mm along world x towards arm 1, arm 1 holding. The chain cannot
@@ -287,7 +290,8 @@ fn consistent_targets_move_the_peg_and_one_arm_alone_squeezes_it() {
         "arm 0 alone, 2 mm: internal force {squeeze:.1} N; arm 0 reads F = ({:.1}, {:.1}, {:.1}) N, arm 1 ({:.1}, {:.1}, {:.1}) N",
         f[0][0], f[0][1], f[0][2], f[1][0], f[1][1], f[1][2]
     );
-    assert!(squeeze > 10.0 * consistent.max(1.0), "squeeze {squeeze} N");
+    // Measured 99.5-99.8 N in five runs, within the emulator's 150 N protective-stop limit.
+    assert!(squeeze > 50.0, "squeeze {squeeze} N");
     // The peg pushes arm 0's tool back along world -x, which is +x in its base frame (turned
     // by π from DH frame 0 at -x); it pushes arm 1's tool along world +x, which is +x in arm
     // 1's base frame (DH frame 0 turned by π, then by π again).
@@ -295,6 +299,32 @@ fn consistent_targets_move_the_peg_and_one_arm_alone_squeezes_it() {
     for e in &pair.emulators {
         assert_eq!(e.status().safety_mode, SafetyMode::Normal);
     }
+
+    // 5 mm alone squeezes past the controllers' 150 N force limit: a protective stop, the
+    // safety system seeing what only the coupling can cause.
+    object.translation.x += 0.003;
+    let further = [
+        chain.arms[0]
+            .inverse_nearest(&chain.ee_poses(&object)[0], &alone[0])
+            .unwrap(),
+        q[1],
+    ];
+    let deadline = Instant::now() + Duration::from_secs(20);
+    let stopped = loop {
+        pair.states();
+        pair.send(&further);
+        if let Some(e) = pair
+            .emulators
+            .iter()
+            .find(|e| e.status().safety_mode == SafetyMode::ProtectiveStop)
+        {
+            break e.status();
+        }
+        assert!(Instant::now() < deadline, "no protective stop");
+    };
+    let reason = stopped.stop_reason.unwrap();
+    eprintln!("arm 0 alone, 5 mm: {reason}");
+    assert!(reason.contains("over the limit 150.0 N"), "{reason}");
 }
 
 #[test]
