@@ -15,37 +15,22 @@
 //! then runs 25 low-level steps of: measure the sensors, [`DoubleLoop::step`], set the joint
 //! targets, one physics step. The planner's target is staged, as a person would insert: a funnel
 //! over the (nominal) hole, its height above the mouth falling with the peg's distance from the
-//! hole's axis, until the tip is down at the mouth; then the fully inserted goal (see
-//! `staged_target` in the source, and [`EnvParams::funnel_width`]). The agent
+//! hole's axis, until the tip is down at the mouth; then the fully inserted goal
+//! ([`Insertion::target`]). The agent
 //! knows only the nominal hole; in the hole-error scenario it must find the real one by touch.
 //!
 //! # Observation
-//! The motion state, [`MOTION_DIM`] entries, all from the arms' measured joints and sensors:
-//!
-//! | entries | what |
-//! | --- | --- |
-//! | 0-5, 6-11 | each tool centre point: position (m), rotation vector from its nominal grasp orientation (rad) |
-//! | 12-17, 18-23 | each tool centre point's twist `J(q) q̇`: linear (m/s), angular (rad/s) |
-//! | 24-29 | the peg's pose from both arms' kinematics: position, rotation vector from upright |
-//! | 30-32 | the fully inserted goal's position minus the peg's (m) |
-//! | 33-35 | the environment's force on the peg, `F_env` (N) |
-//! | 36 | the insertion depth (m) |
-//! | 37 | the time: high-level steps taken over `task.episode_steps` (0 to 1) |
-//!
-//! The time is there because the reward depends on it (the success bonus shrinks as the
-//! episode goes on): without it the task is not Markov, and a critic cannot tell that waiting
-//! costs bonus. Measured: without it SAC learned to hold the peg beside the hole's axis (so the
-//! planner never starts the insertion) until the time limit.
-//!
-//! The force history is `F_env` at each of the step's 25 low-level samples, oldest first, 3
-//! channels (the reset observation repeats the settled reading).
+//! The motion state of [`controller::insertion`] ([`MOTION_DIM`] entries from the arms'
+//! measured joints and sensors, the depth measured against the real hole), and the force
+//! history: `F_env` at each of the step's 25 low-level samples, oldest first, 3 channels (the
+//! reset observation repeats the settled reading).
 //!
 //! # Reward and termination
 //! [`controller::task::reward`] with the distance from the peg to the goal at the start and the
 //! end of the step and `|F_env|` at its end. A step ends the episode, in this order of
 //! precedence: unsafe (`|F_env|` above `task.f_max`, the arms' two estimates of the peg more
-//! than `task.chain_residual_max` apart, or an internal force above `task.internal_force_max`),
-//! checked at every low-level sample, which stops the step there, or a demanded pose the arms'
+//! than `task.chain_residual_max` apart, or an internal force above `task.internal_force_max`:
+//! [`controller::insertion::unsafe_outcome`]), checked at every low-level sample, which stops the step there, or a demanded pose the arms'
 //! inverse kinematics cannot reach (`Unreachable`); success (depth at least
 //! `task.insertion_depth`); the time limit (`task.episode_steps`, truncation).
 
@@ -54,7 +39,9 @@ use crate::params::{MountParams, SceneParams};
 use crate::sim::Scene;
 use controller::double_loop::{DoubleLoop, DoubleLoopParams, Measured};
 use controller::error::ControlError;
-use controller::grasp::GraspDecomposition;
+use controller::insertion::{
+    Insertion, InsertionParams, MotionInput, motion_state, unsafe_outcome as unsafe_outcome_of,
+};
 use controller::se3::Wrench;
 use controller::task::{
     Env, Observation, Outcome, RewardInput, RewardParams, Spaces, StepInfo, reward,
@@ -65,35 +52,7 @@ use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use rand::rngs::StdRng;
 use rand::{Rng, RngExt, SeedableRng};
 
-/// Entries of the motion state (see the module docs for the layout).
-pub const MOTION_DIM: usize = 38;
-
-/// Force channels per low-level sample: `F_env` along x, y, z.
-pub const FORCE_CHANNELS: usize = 3;
-
-/// The factor each motion entry's SI value is multiplied by in the observation, so that every
-/// entry a policy sees is of order one: twists in 0.1 m/s, the goal error in 0.1 m, forces in
-/// 10 N, the depth in 5 cm; poses as they are.
-pub const MOTION_SCALE: [f64; MOTION_DIM] = {
-    let mut s = [1.0; MOTION_DIM];
-    let mut i = 12;
-    while i < 15 {
-        s[i] = 10.0;
-        s[i + 6] = 10.0;
-        i += 1;
-    }
-    s[30] = 10.0;
-    s[31] = 10.0;
-    s[32] = 10.0;
-    s[33] = 0.1;
-    s[34] = 0.1;
-    s[35] = 0.1;
-    s[36] = 20.0;
-    s
-};
-
-/// The factor the force history's samples (N) are multiplied by: forces in 10 N.
-pub const FORCE_SCALE: f64 = 0.1;
+pub use controller::insertion::{FORCE_CHANNELS, FORCE_SCALE, MOTION_DIM, MOTION_SCALE};
 
 /// Which hole an episode draws.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -132,8 +91,9 @@ pub struct EnvParams {
     pub control: DoubleLoopParams,
     /// The reward's constants.
     pub reward: RewardParams,
-    /// High-level steps before truncation.
-    pub episode_steps: usize,
+    /// The insertion's rules: episode length, success depth, safety limits, the planner's
+    /// staging.
+    pub task: InsertionParams,
     /// Centre of the box targets are drawn from, m, world.
     pub target_center: Vector3<f64>,
     /// Size of that box, m.
@@ -142,27 +102,8 @@ pub struct EnvParams {
     pub hole_error: Option<[f64; 2]>,
     /// The mounts an episode draws from, uniformly.
     pub mounts: Vec<MountParams>,
-    /// Depth that counts as success, m.
-    pub insertion_depth: f64,
-    /// `|F_env|` above which a step is unsafe, N.
-    pub f_max: f64,
-    /// Largest distance between the arms' two estimates of the peg, m.
-    pub chain_residual_max: f64,
-    /// Largest internal force between the grippers, N.
-    pub internal_force_max: f64,
-    /// Height of the peg's tip above the mouth at the approach pose, m (default 10 mm).
-    pub approach_clearance: f64,
     /// Height of the tip at the start above the highest mouth the box allows, m (default 20 mm).
     pub start_clearance: f64,
-    /// Distance from the hole's axis within which the planner heads for the fully inserted goal,
-    /// m (default 1 mm).
-    pub align_tolerance: f64,
-    /// Width of the funnel beyond `align_tolerance` over which the planner's height above the
-    /// mouth falls from `approach_clearance` to 0, m (default 2 mm; see [`staged_target`]).
-    pub funnel_width: f64,
-    /// Height of the tip above the nominal mouth below which the planner commits to the
-    /// insertion, m (default 1 mm).
-    pub commit_height: f64,
     /// Physics steps the scene rests after a reset before the first action (default 100).
     pub settle_steps: usize,
 }
@@ -188,22 +129,25 @@ impl EnvParams {
             scene,
             control: lac_wire::setup::double_loop_params(cfg),
             reward: lac_wire::setup::reward_params(cfg),
-            episode_steps: t.episode_steps as usize,
+            task: InsertionParams {
+                peg_half_length: 0.5 * scene.peg.length,
+                episode_steps: t.episode_steps as usize,
+                insertion_depth: t.insertion_depth,
+                f_max: t.f_max,
+                chain_residual_max: t.chain_residual_max,
+                internal_force_max: t.internal_force_max,
+                approach_clearance: 0.01,
+                align_tolerance: 0.001,
+                funnel_width: 0.002,
+                commit_height: 0.001,
+            },
             target_center: Vector3::from(t.target_center),
             target_box: Vector3::from(t.target_box),
             hole_error: scenario
                 .hole_error
                 .then_some([1e-3 * t.hole_error_mm[0], 1e-3 * t.hole_error_mm[1]]),
             mounts,
-            insertion_depth: t.insertion_depth,
-            f_max: t.f_max,
-            chain_residual_max: t.chain_residual_max,
-            internal_force_max: t.internal_force_max,
-            approach_clearance: 0.01,
             start_clearance: 0.02,
-            align_tolerance: 0.001,
-            funnel_width: 0.002,
-            commit_height: 0.001,
             settle_steps: 100,
         }
     }
@@ -269,11 +213,8 @@ struct Episode {
     scene: Scene,
     control: DoubleLoop,
     setup: EpisodeSetup,
-    /// The planner's target before the insertion: above the nominal mouth.
-    approach: Isometry3<f64>,
-    /// The peg's tip (by the arms' kinematics) has come down to the nominal mouth: the planner
-    /// heads for the goal from here on, however the peg moves across.
-    descending: bool,
+    /// The planner's staging over the nominal hole.
+    insertion: Insertion,
     /// High-level steps taken.
     t: usize,
     /// The scene's time at the end of the reset, s.
@@ -363,38 +304,6 @@ impl PegInHoleEnv {
     }
 }
 
-/// The planner's target this step, from the peg's pose by the arms' kinematics (`object`): a
-/// funnel over the nominal hole, not a gate.
-///
-/// - Until the tip has come down to the nominal mouth: the point above the mouth on the hole's
-///   axis, at a height that grows with the peg's distance `e` from that axis, 0 within
-///   `align_tolerance`, `approach_clearance` beyond `align_tolerance + funnel_width`, linear
-///   between; within `align_tolerance`, the fully inserted goal.
-/// - From the step the tip is within `commit_height` of the mouth (on the face or in the bore):
-///   the goal, for the rest of the episode, wherever the peg moves across (a search for a
-///   hole that is not where it should be must be free to slide).
-///
-/// A gate that latched at 1 mm, as this was first, made a residual's small lateral bias hold the
-/// peg 10 mm up for the whole of a deterministic episode while exploration noise crossed it in
-/// training; the funnel makes the height, so the progress reward, fall steadily with `e`.
-fn staged_target(p: &EnvParams, episode: &mut Episode, object: &Isometry3<f64>) -> Isometry3<f64> {
-    let goal = episode.setup.goal;
-    let half = 0.5 * p.scene.peg.length;
-    let mouth_z = episode.approach.translation.z - half - p.approach_clearance;
-    let tip_z = object.translation.z - half;
-    episode.descending |= tip_z - mouth_z < p.commit_height;
-    let e = (goal.translation.vector - object.translation.vector)
-        .xy()
-        .norm();
-    if episode.descending || e < p.align_tolerance {
-        return goal;
-    }
-    let share = ((e - p.align_tolerance) / p.funnel_width).clamp(0.0, 1.0);
-    let mut target = episode.approach;
-    target.translation.z = mouth_z + half + share * p.approach_clearance;
-    target
-}
-
 /// The state of `episode` now, as a trace sample.
 fn sample(episode: &Episode) -> LowLevelSample {
     let scene = &episode.scene;
@@ -413,51 +322,19 @@ fn sample(episode: &Episode) -> LowLevelSample {
 
 /// The observation of `episode` with force history `forces`.
 fn observe(episode: &Episode, forces: Vec<f64>, episode_steps: usize) -> Observation {
-    let chain = episode.scene.chain();
-    let m = &episode.measured;
     let qd = episode.scene.joint_velocities();
     let mut motion = Vec::with_capacity(MOTION_DIM);
-    for arm in 0..2 {
-        let ee = chain.arms[arm].forward(&m.q[arm]);
-        let nominal = chain.grasp[arm].rotation;
-        motion.extend_from_slice(ee.translation.vector.as_slice());
-        motion.extend_from_slice((ee.rotation * nominal.inverse()).scaled_axis().as_slice());
-    }
-    for ((arm, q), qd) in chain.arms.iter().zip(&m.q).zip(&qd) {
-        motion.extend_from_slice((arm.jacobian(q) * qd).as_slice());
-    }
-    let object = chain.object_from_joints(&m.q).pose;
-    motion.extend_from_slice(object.translation.vector.as_slice());
-    motion.extend_from_slice(object.rotation.scaled_axis().as_slice());
-    let error = episode.setup.goal.translation.vector - object.translation.vector;
-    motion.extend_from_slice(error.as_slice());
-    motion.extend_from_slice(m.env.force.as_slice());
-    motion.push(episode.scene.depth());
-    motion.push(episode.t as f64 / episode_steps as f64);
-    debug_assert_eq!(motion.len(), MOTION_DIM);
-    for (x, scale) in motion.iter_mut().zip(MOTION_SCALE) {
-        *x *= scale;
-    }
+    let input = MotionInput {
+        measured: &episode.measured,
+        qd: &qd,
+        goal: &episode.setup.goal,
+        depth: episode.scene.depth(),
+        t: episode.t,
+        episode_steps,
+    };
+    motion_state(episode.scene.chain(), &input, &mut motion);
     let forces = forces.into_iter().map(|f| f * FORCE_SCALE).collect();
     Observation { motion, forces }
-}
-
-/// Why the last low-level sample is unsafe, if it is.
-fn safety(
-    p: &EnvParams,
-    episode: &Episode,
-    object: &Isometry3<f64>,
-    residual: f64,
-) -> Option<Outcome> {
-    let m = &episode.measured;
-    if m.env.force.norm() > p.f_max {
-        return Some(Outcome::ForceLimit);
-    }
-    let grasp = GraspDecomposition::at_pose(object, &episode.scene.chain().grasp);
-    let internal = grasp.internal(&m.wrist);
-    let squeeze = internal[0].force.norm().max(internal[1].force.norm());
-    (residual > p.chain_residual_max || squeeze > p.internal_force_max)
-        .then_some(Outcome::ChainViolated)
 }
 
 impl Env for PegInHoleEnv {
@@ -486,13 +363,8 @@ impl Env for PegInHoleEnv {
         for _ in 0..p.settle_steps {
             scene.step()?;
         }
-        let half = 0.5 * p.scene.peg.length;
         let mouth_nominal = setup.hole.translation.vector - setup.hole_error;
-        let approach = Isometry3::translation(
-            mouth_nominal.x,
-            mouth_nominal.y,
-            mouth_nominal.z + half + p.approach_clearance,
-        );
+        let insertion = Insertion::new(&p.task, setup.goal, &mouth_nominal);
         let measured = scene.measure();
         let control = DoubleLoop::new(*scene.chain(), p.control, &start);
         let t0 = scene.time();
@@ -500,8 +372,7 @@ impl Env for PegInHoleEnv {
             scene,
             control,
             setup,
-            approach,
-            descending: false,
+            insertion,
             t: 0,
             t0,
             measured,
@@ -515,7 +386,7 @@ impl Env for PegInHoleEnv {
         let forces = (0..p.control.substeps)
             .flat_map(|_| sample.iter().copied())
             .collect();
-        let obs = observe(&episode, forces, p.episode_steps);
+        let obs = observe(&episode, forces, p.task.episode_steps);
         self.episode = Some(episode);
         Ok(obs)
     }
@@ -533,9 +404,8 @@ impl Env for PegInHoleEnv {
             .chain()
             .object_from_joints(&episode.measured.q)
             .pose;
-        let prev_distance =
-            (episode.setup.goal.translation.vector - object.translation.vector).norm();
-        let target = staged_target(p, episode, &object);
+        let prev_distance = episode.insertion.distance(&object);
+        let target = episode.insertion.target(&p.task, &object);
         // A rejected action changes nothing: the episode goes on as it was.
         let clipped = episode.control.set_action(&target, &object, action)?;
 
@@ -571,7 +441,13 @@ impl Env for PegInHoleEnv {
                 .scene
                 .chain()
                 .object_from_joints(&episode.measured.q);
-            unsafe_outcome = safety(p, episode, &estimate.pose, estimate.residual_m);
+            unsafe_outcome = unsafe_outcome_of(
+                &p.task,
+                episode.scene.chain(),
+                &episode.measured,
+                &estimate.pose,
+                estimate.residual_m,
+            );
             if unsafe_outcome.is_some() {
                 break;
             }
@@ -590,9 +466,9 @@ impl Env for PegInHoleEnv {
         let depth = episode.scene.depth();
         let outcome = if let Some(o) = unsafe_outcome {
             o
-        } else if depth >= p.insertion_depth {
+        } else if depth >= p.task.insertion_depth {
             Outcome::Success
-        } else if episode.t >= p.episode_steps {
+        } else if episode.t >= p.task.episode_steps {
             Outcome::TimeLimit
         } else {
             Outcome::Running
@@ -603,7 +479,7 @@ impl Env for PegInHoleEnv {
             .chain()
             .object_from_joints(&episode.measured.q)
             .pose;
-        let distance = (episode.setup.goal.translation.vector - object.translation.vector).norm();
+        let distance = episode.insertion.distance(&object);
         let force = episode.measured.env.force.norm();
         let info = StepInfo {
             reward: reward(
@@ -620,7 +496,7 @@ impl Env for PegInHoleEnv {
                         .sum(),
                 },
                 episode.t,
-                p.episode_steps,
+                p.task.episode_steps,
             ),
             terminated: matches!(
                 outcome,
@@ -635,6 +511,6 @@ impl Env for PegInHoleEnv {
             depth,
             clipped,
         };
-        Ok((observe(episode, forces, p.episode_steps), info))
+        Ok((observe(episode, forces, p.task.episode_steps), info))
     }
 }

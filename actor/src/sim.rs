@@ -350,16 +350,11 @@ impl Scene {
     /// and 0 when the tip's centre is farther from the axis than the bore's radius (beside the
     /// bore, not in it).
     pub fn depth(&self) -> f64 {
-        let hole = self.hole_pose();
-        let axis = hole.rotation * Vector3::z();
-        let below = hole.translation.vector - self.tip_position();
-        let along = below.dot(&axis);
-        let across = (below - axis * along).norm();
-        if across > self.params.hole.bore_radius(self.params.peg.radius) {
-            0.0
-        } else {
-            along.max(0.0)
-        }
+        controller::insertion::depth_in_bore(
+            &self.hole_pose(),
+            &self.tip_position(),
+            self.params.hole.bore_radius(self.params.peg.radius),
+        )
     }
 
     /// How far the lowest point of the peg's lower face is below the bore's bottom, m

@@ -53,9 +53,9 @@ fn scripted_policy_inserts_on_the_nominal_scene() {
             last.reward
         );
         assert_eq!(last.outcome, Outcome::Success, "seed {seed}");
-        assert!(last.depth >= env.params().insertion_depth);
+        assert!(last.depth >= env.params().task.insertion_depth);
         assert!(last.reward > env.params().reward.success_bonus);
-        assert!(peak < env.params().f_max);
+        assert!(peak < env.params().task.f_max);
     }
 }
 
@@ -169,7 +169,7 @@ fn episodes_end_as_the_task_says() {
     let cfg = config();
     let policy = ScriptedPolicy::from_config(&cfg);
     let mut params = EnvParams::from_config(&cfg, Scenario::NOMINAL);
-    params.episode_steps = 3;
+    params.task.episode_steps = 3;
     let mut short = PegInHoleEnv::new(params);
     assert!(matches!(short.step(&[0.0; 9]), Err(EnvError::NotRunning)));
     let infos = run(&mut short, &policy, 0);
@@ -202,7 +202,7 @@ fn episodes_end_as_the_task_says() {
     );
     assert!(error <= 5e-3);
     assert_eq!(last.outcome, Outcome::ForceLimit);
-    assert!(last.terminated && last.max_force > env.params().f_max);
+    assert!(last.terminated && last.max_force > env.params().task.f_max);
     assert_eq!(last.reward, env.params().reward.unsafe_penalty);
 }
 

@@ -136,6 +136,22 @@ pub fn arm_demand(
     *inertial - model.gravity_wrench() - env_at_centroid
 }
 
+/// The environment's wrench on the object, at `r_env` (world frame, from the centroid), from
+/// the wrenches the arms measure at their grasp points: paper Eq. 2 solved for `F_L`,
+/// `F_L = Γ_L⁻¹ (F_I - G - Γ_1 F_1 - Γ_2 F_2)`, with `Γ_L⁻¹ = Γ(-r_env)`. The inverse of
+/// [`arm_demand`] followed by [`GraspDecomposition::shared`]: what a robot without a sensor at
+/// the contact estimates `F_env` with.
+pub fn env_from_wrists(
+    grasp: &GraspDecomposition,
+    wrist: &[Wrench; 2],
+    inertial: &Wrench,
+    model: &ObjectModel,
+    r_env: &Vector3<f64>,
+) -> Wrench {
+    let at_centroid = *inertial - model.gravity_wrench() - grasp.resultant(wrist);
+    Wrench::from_vector(&(grasp_matrix(&-r_env) * at_centroid.to_vector()))
+}
+
 fn split(f: &SVector<f64, 12>) -> [Wrench; 2] {
     let a: Vector6<f64> = f.fixed_rows::<6>(0).into_owned();
     let b: Vector6<f64> = f.fixed_rows::<6>(6).into_owned();

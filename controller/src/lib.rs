@@ -29,6 +29,7 @@ pub mod double_loop;
 pub mod error;
 pub mod grasp;
 pub mod impedance;
+pub mod insertion;
 pub mod layout;
 pub mod planner;
 pub mod se3;

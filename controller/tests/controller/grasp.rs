@@ -1,6 +1,8 @@
 //! Closed-chain kinematics (Eq. 1) and the shared-force decomposition (Eqs. 2 and 4).
 
-use controller::grasp::{GraspDecomposition, ObjectModel, arm_demand, grasp_matrix};
+use controller::grasp::{
+    GraspDecomposition, ObjectModel, arm_demand, env_from_wrists, grasp_matrix,
+};
 use controller::layout::DualArmLayout;
 use controller::se3::Wrench;
 
@@ -71,6 +73,25 @@ proptest! {
         let env_c = Wrench::from_vector(&(grasp_matrix(&r_env) * env.to_vector()));
         let lhs = g.resultant(&f) + model.gravity_wrench() + env_c;
         prop_assert!(close(&lhs, &inertial, 1e-9));
+    }
+
+    #[test]
+    fn the_environment_wrench_is_recovered_from_the_wrists_whatever_the_squeeze(
+        pose in object_pose(), env in wrench(50.0), squeeze in wrench(80.0), acc in vec3(2.0),
+    ) {
+        // The bridge's F_env: Eq. 2 solved for F_L from both wrist wrenches. An internal
+        // (squeezing) part added to the arms' wrenches has no resultant, so it changes nothing.
+        let layout = DualArmLayout::default();
+        let model = ObjectModel::cylinder(1.0, 0.02, 0.3, Vector3::new(0.0, 0.0, -9.81));
+        let chain = layout.chain();
+        let g = GraspDecomposition::at_pose(&pose, &chain.grasp);
+        let r_env = pose.rotation * Vector3::new(0.0, 0.0, -0.15);
+        let inertial = model.inertial_wrench(&pose, &Vector3::zeros(), &acc, &Vector3::zeros());
+        let f = g.shared(&arm_demand(&inertial, &model, &env, &r_env));
+        let internal = g.internal(&[squeeze, -squeeze]);
+        let measured = [f[0] + internal[0], f[1] + internal[1]];
+        let back = env_from_wrists(&g, &measured, &inertial, &model, &r_env);
+        prop_assert!(close(&back, &env, 1e-7), "{back:?} vs {env:?}");
     }
 
     #[test]

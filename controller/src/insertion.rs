@@ -1,0 +1,304 @@
+//! The insertion task's rules, shared by whatever runs it: the planner's staging over the hole,
+//! the insertion depth, the safety checks and the motion-state observation. The simulation
+//! (`actor::env`) and the robot bridge both call these, so a policy sees the same observation
+//! and the same staged targets on the rapier scene and on two real arms; only where the numbers
+//! come from differs (the simulation's depth is measured against the real hole, the bridge's
+//! against the nominal one, from the arms' kinematics).
+//!
+//! # Staging
+//! [`Insertion::target`] is the planner's target for one high-level step, from the peg's pose by
+//! the arms' kinematics: a funnel over the nominal hole, not a gate.
+//!
+//! - Until the tip has come down to the nominal mouth: the point above the mouth on the hole's
+//!   axis, at a height that grows with the peg's distance `e` from that axis, 0 within
+//!   `align_tolerance`, `approach_clearance` beyond `align_tolerance + funnel_width`, linear
+//!   between; within `align_tolerance`, the fully inserted goal.
+//! - From the step the tip is within `commit_height` of the mouth (on the face or in the bore):
+//!   the goal, for the rest of the episode, wherever the peg moves across (a search for a hole
+//!   that is not where it should be must be free to slide).
+//!
+//! A gate that latched at 1 mm, as this was first, made a residual's small lateral bias hold the
+//! peg 10 mm up for the whole of a deterministic episode while exploration noise crossed it in
+//! training; the funnel makes the height, so the progress reward, fall steadily with `e`.
+//!
+//! # Observation
+//! The motion state, [`MOTION_DIM`] entries, all from the arms' measured joints and sensors:
+//!
+//! | entries | what |
+//! | --- | --- |
+//! | 0-5, 6-11 | each tool centre point: position (m), rotation vector from its nominal grasp orientation (rad) |
+//! | 12-17, 18-23 | each tool centre point's twist `J(q) q̇`: linear (m/s), angular (rad/s) |
+//! | 24-29 | the peg's pose from both arms' kinematics: position, rotation vector from upright |
+//! | 30-32 | the fully inserted goal's position minus the peg's (m) |
+//! | 33-35 | the environment's force on the peg, `F_env` (N) |
+//! | 36 | the insertion depth (m) |
+//! | 37 | the time: high-level steps taken over the episode's length (0 to 1) |
+//!
+//! Each entry is scaled by [`MOTION_SCALE`] so that a policy sees values of order one. The time
+//! is there because the reward depends on it (the success bonus shrinks as the episode goes on):
+//! without it the task is not Markov, and a critic cannot tell that waiting costs bonus.
+
+use crate::chain::ClosedChain;
+use crate::double_loop::Measured;
+use crate::grasp::GraspDecomposition;
+use crate::task::Outcome;
+use crate::ur::Joints;
+use nalgebra::{Isometry3, Vector3};
+
+/// Entries of the motion state (see the module docs for the layout).
+pub const MOTION_DIM: usize = 38;
+
+/// Force channels per low-level sample: `F_env` along x, y, z.
+pub const FORCE_CHANNELS: usize = 3;
+
+/// The factor each motion entry's SI value is multiplied by in the observation, so that every
+/// entry a policy sees is of order one: twists in 0.1 m/s, the goal error in 0.1 m, forces in
+/// 10 N, the depth in 5 cm; poses as they are.
+pub const MOTION_SCALE: [f64; MOTION_DIM] = {
+    let mut s = [1.0; MOTION_DIM];
+    let mut i = 12;
+    while i < 15 {
+        s[i] = 10.0;
+        s[i + 6] = 10.0;
+        i += 1;
+    }
+    s[30] = 10.0;
+    s[31] = 10.0;
+    s[32] = 10.0;
+    s[33] = 0.1;
+    s[34] = 0.1;
+    s[35] = 0.1;
+    s[36] = 20.0;
+    s
+};
+
+/// The factor the force history's samples (N) are multiplied by: forces in 10 N.
+pub const FORCE_SCALE: f64 = 0.1;
+
+/// The rules of one insertion task.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct InsertionParams {
+    /// Half the peg's length: its tip is this far below its centroid along its axis, m.
+    pub peg_half_length: f64,
+    /// High-level steps before truncation.
+    pub episode_steps: usize,
+    /// Depth that counts as success, m.
+    pub insertion_depth: f64,
+    /// `|F_env|` above which a step is unsafe, N.
+    pub f_max: f64,
+    /// Largest distance between the arms' two estimates of the peg, m.
+    pub chain_residual_max: f64,
+    /// Largest internal force between the grippers, N.
+    pub internal_force_max: f64,
+    /// Height of the peg's tip above the mouth at the approach pose, m.
+    pub approach_clearance: f64,
+    /// Distance from the hole's axis within which the planner heads for the fully inserted goal,
+    /// m.
+    pub align_tolerance: f64,
+    /// Width of the funnel beyond `align_tolerance` over which the planner's height above the
+    /// mouth falls from `approach_clearance` to 0, m.
+    pub funnel_width: f64,
+    /// Height of the tip above the nominal mouth below which the planner commits to the
+    /// insertion, m.
+    pub commit_height: f64,
+}
+
+/// One episode's staging: the goal the agent knows, the approach over the nominal mouth, and
+/// whether the insertion has begun.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Insertion {
+    goal: Isometry3<f64>,
+    approach: Isometry3<f64>,
+    descending: bool,
+}
+
+impl Insertion {
+    /// An episode towards `goal` (the peg's pose fully inserted in the nominal hole) through
+    /// the nominal mouth at `mouth` (world, m).
+    pub fn new(p: &InsertionParams, goal: Isometry3<f64>, mouth: &Vector3<f64>) -> Self {
+        let approach = Isometry3::translation(
+            mouth.x,
+            mouth.y,
+            mouth.z + p.peg_half_length + p.approach_clearance,
+        );
+        Self {
+            goal,
+            approach,
+            descending: false,
+        }
+    }
+
+    /// The fully inserted goal.
+    pub fn goal(&self) -> &Isometry3<f64> {
+        &self.goal
+    }
+
+    /// Whether the tip has come down to the mouth: the planner heads for the goal from here on.
+    pub fn descending(&self) -> bool {
+        self.descending
+    }
+
+    /// The planner's target this step, from the peg's pose by the arms' kinematics (see the
+    /// module docs).
+    pub fn target(&mut self, p: &InsertionParams, object: &Isometry3<f64>) -> Isometry3<f64> {
+        let half = p.peg_half_length;
+        let mouth_z = self.approach.translation.z - half - p.approach_clearance;
+        let tip_z = object.translation.z - half;
+        self.descending |= tip_z - mouth_z < p.commit_height;
+        let e = (self.goal.translation.vector - object.translation.vector)
+            .xy()
+            .norm();
+        if self.descending || e < p.align_tolerance {
+            return self.goal;
+        }
+        let share = ((e - p.align_tolerance) / p.funnel_width).clamp(0.0, 1.0);
+        let mut target = self.approach;
+        target.translation.z = mouth_z + half + share * p.approach_clearance;
+        target
+    }
+
+    /// The distance from the peg (its pose by kinematics) to the goal, m.
+    pub fn distance(&self, object: &Isometry3<f64>) -> f64 {
+        (self.goal.translation.vector - object.translation.vector).norm()
+    }
+}
+
+/// How deep the point `tip` is in a bore of radius `bore_radius` whose mouth is at `mouth` (its
+/// z the bore's axis, pointing out): the distance below the mouth along the axis, 0 above it or
+/// further than `bore_radius` from the axis, m.
+pub fn depth_in_bore(mouth: &Isometry3<f64>, tip: &Vector3<f64>, bore_radius: f64) -> f64 {
+    let axis = mouth.rotation * Vector3::z();
+    let below = mouth.translation.vector - tip;
+    let along = below.dot(&axis);
+    let across = (below - axis * along).norm();
+    if across > bore_radius {
+        0.0
+    } else {
+        along.max(0.0)
+    }
+}
+
+/// Why a low-level sample is unsafe, if it is: `|F_env|` above `f_max`, the arms' two estimates
+/// of the peg (at `object`, `residual` m apart) disagreeing beyond `chain_residual_max`, or an
+/// internal force between the grippers above `internal_force_max`.
+pub fn unsafe_outcome(
+    p: &InsertionParams,
+    chain: &ClosedChain,
+    measured: &Measured,
+    object: &Isometry3<f64>,
+    residual: f64,
+) -> Option<Outcome> {
+    if measured.env.force.norm() > p.f_max {
+        return Some(Outcome::ForceLimit);
+    }
+    let squeeze = internal_force(chain, measured, object);
+    (residual > p.chain_residual_max || squeeze > p.internal_force_max)
+        .then_some(Outcome::ChainViolated)
+}
+
+/// The larger of the two grippers' internal (squeezing) force magnitudes, N.
+pub fn internal_force(chain: &ClosedChain, measured: &Measured, object: &Isometry3<f64>) -> f64 {
+    let grasp = GraspDecomposition::at_pose(object, &chain.grasp);
+    let internal = grasp.internal(&measured.wrist);
+    internal[0].force.norm().max(internal[1].force.norm())
+}
+
+/// What the motion state is computed from, besides the chain.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MotionInput<'a> {
+    /// The last measurement.
+    pub measured: &'a Measured,
+    /// Both arms' joint velocities, rad/s.
+    pub qd: &'a [Joints; 2],
+    /// The fully inserted goal.
+    pub goal: &'a Isometry3<f64>,
+    /// The insertion depth, m.
+    pub depth: f64,
+    /// High-level steps taken.
+    pub t: usize,
+    /// The episode's length in high-level steps.
+    pub episode_steps: usize,
+}
+
+/// Writes the scaled motion state (see the module docs) into `out`, replacing what it held.
+pub fn motion_state(chain: &ClosedChain, input: &MotionInput<'_>, out: &mut Vec<f64>) {
+    let m = input.measured;
+    out.clear();
+    for arm in 0..2 {
+        let ee = chain.arms[arm].forward(&m.q[arm]);
+        let nominal = chain.grasp[arm].rotation;
+        out.extend_from_slice(ee.translation.vector.as_slice());
+        out.extend_from_slice((ee.rotation * nominal.inverse()).scaled_axis().as_slice());
+    }
+    for ((arm, q), qd) in chain.arms.iter().zip(&m.q).zip(input.qd) {
+        out.extend_from_slice((arm.jacobian(q) * qd).as_slice());
+    }
+    let object = chain.object_from_joints(&m.q).pose;
+    out.extend_from_slice(object.translation.vector.as_slice());
+    out.extend_from_slice(object.rotation.scaled_axis().as_slice());
+    let error = input.goal.translation.vector - object.translation.vector;
+    out.extend_from_slice(error.as_slice());
+    out.extend_from_slice(m.env.force.as_slice());
+    out.push(input.depth);
+    out.push(input.t as f64 / input.episode_steps as f64);
+    debug_assert_eq!(out.len(), MOTION_DIM);
+    for (x, scale) in out.iter_mut().zip(MOTION_SCALE) {
+        *x *= scale;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn params() -> InsertionParams {
+        InsertionParams {
+            peg_half_length: 0.05,
+            episode_steps: 200,
+            insertion_depth: 0.03,
+            f_max: 50.0,
+            chain_residual_max: 0.005,
+            internal_force_max: 200.0,
+            approach_clearance: 0.01,
+            align_tolerance: 0.001,
+            funnel_width: 0.002,
+            commit_height: 0.001,
+        }
+    }
+
+    #[test]
+    fn the_funnel_falls_with_the_distance_from_the_axis_then_commits() {
+        let p = params();
+        let mouth = Vector3::new(0.5, 0.0, 0.1);
+        let goal = Isometry3::translation(0.5, 0.0, 0.1 - 0.03 + 0.05 - 0.03);
+        let mut stage = Insertion::new(&p, goal, &mouth);
+        let above = |e: f64, z: f64| Isometry3::translation(0.5 + e, 0.0, z);
+        let high = 0.1 + 0.05 + 0.02;
+        // Far off the axis: the full clearance over the mouth.
+        let far = stage.target(&p, &above(0.01, high));
+        assert!((far.translation.z - (0.1 + 0.05 + 0.01)).abs() < 1e-12);
+        // Half-way across the funnel: half the clearance.
+        let mid = stage.target(&p, &above(0.002, high));
+        assert!((mid.translation.z - (0.1 + 0.05 + 0.005)).abs() < 1e-12);
+        // Within the tolerance: the goal, without committing.
+        assert_eq!(stage.target(&p, &above(0.0005, high)), goal);
+        assert!(!stage.descending());
+        assert!(stage.target(&p, &above(0.01, high)).translation.z > mid.translation.z);
+        // The tip at the mouth commits, and the goal stays wherever the peg slides.
+        assert_eq!(stage.target(&p, &above(0.004, 0.1 + 0.05 + 0.0005)), goal);
+        assert!(stage.descending());
+        assert_eq!(stage.target(&p, &above(0.01, high)), goal);
+    }
+
+    #[test]
+    fn depth_counts_only_inside_the_bore() {
+        let mouth = Isometry3::translation(0.0, 0.0, 0.1);
+        let r = 0.011;
+        assert_eq!(depth_in_bore(&mouth, &Vector3::new(0.0, 0.0, 0.12), r), 0.0);
+        assert!((depth_in_bore(&mouth, &Vector3::new(0.005, 0.0, 0.08), r) - 0.02).abs() < 1e-12);
+        assert_eq!(
+            depth_in_bore(&mouth, &Vector3::new(0.02, 0.0, 0.08), r),
+            0.0
+        );
+    }
+}
