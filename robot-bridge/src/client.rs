@@ -318,14 +318,16 @@ impl RtdeClient {
         }
     }
 
-    /// Sends input values for `recipe` (one per field, of its type).
+    /// Sends input values for `recipe` (one per field, of its type). The package is encoded into
+    /// the client's own buffer, so once it has grown to the recipe's size, sending allocates
+    /// nothing.
     pub fn send_inputs(&mut self, recipe: &Recipe, values: &[Value]) -> Result<(), ClientError> {
-        let mut payload = Vec::with_capacity(recipe.payload_size());
-        recipe.encode_values(values, &mut payload)?;
-        self.send(&ClientPackage::Data {
-            recipe_id: recipe.id(),
-            payload,
-        })
+        self.out.clear();
+        crate::rtde::write_package(&mut self.out, PackageType::DataPackage, |out| {
+            out.push(recipe.id());
+            recipe.encode_values(values, out)
+        })?;
+        self.write_out()
     }
 
     /// Sends a text message to the controller's log.
@@ -399,6 +401,10 @@ impl RtdeClient {
     fn send(&mut self, package: &ClientPackage) -> Result<(), ClientError> {
         self.out.clear();
         package.encode(&mut self.out)?;
+        self.write_out()
+    }
+
+    fn write_out(&mut self) -> Result<(), ClientError> {
         self.writer.write_all(&self.out).map_err(|e| {
             if is_disconnect(&e) {
                 ClientError::Closed

@@ -3,6 +3,12 @@
 //! - [`rtde`]: the RTDE protocol (version 2) as bytes and types: packages, recipes, values, and a
 //!   framing reader robust to partial reads.
 //! - [`client`]: a blocking RTDE client over TCP, as the bridge uses it against each arm.
+//! - [`link`]: one arm as the bridge drives it: state in, joint targets out, the servo program
+//!   and the dashboard server.
+//! - [`frames`]: UR base frames and the TCP wrench in the controller's convention.
+//! - [`control`]: the control loop, the simulation's double loop and policy on measured state,
+//!   with the supervisor and the hot-swap between cycles; no IO.
+//! - [`run`]: one episode on two arms, the control loop paced by their RTDE streams.
 //! - [`hotswap`]: weights messages checked off the control thread (signature, version, shapes,
 //!   finite values) and swapped in between two control cycles without waiting or allocating.
 //! - [`safety`]: the safety supervisor, composable limiters that hold or stop the command path,
@@ -45,7 +51,11 @@
 #![deny(missing_docs)]
 
 pub mod client;
+pub mod control;
 pub mod emulator;
+pub mod frames;
 pub mod hotswap;
+pub mod link;
 pub mod rtde;
+pub mod run;
 pub mod safety;

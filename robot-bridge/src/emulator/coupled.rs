@@ -36,18 +36,10 @@ use actor::SimError;
 use actor::params::SceneParams;
 use actor::sim::Scene;
 use controller::ur::{JointLimits, Joints};
-use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, UnitQuaternion};
 use std::sync::{Arc, Mutex, MutexGuard};
 
-/// A UR controller's base frame for an arm whose DH frame 0 is at `dh_base`: turned by π about
-/// its z (the frame `actual_TCP_pose` and `actual_TCP_force` are expressed in).
-pub fn ur_base(dh_base: &Isometry3<f64>) -> Isometry3<f64> {
-    dh_base
-        * Isometry3::from_parts(
-            Translation3::identity(),
-            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::PI),
-        )
-}
+pub use crate::frames::ur_base;
 
 /// Seconds to the clocks' integer nanoseconds.
 fn nanos(seconds: f64) -> u64 {
@@ -253,6 +245,17 @@ impl CoupledView {
     /// The peg's pose (its centroid frame) as simulated, world.
     pub fn peg_pose(&self) -> Isometry3<f64> {
         self.shared.world().scene.peg_pose()
+    }
+
+    /// The hole's wrench on the peg as simulated (exact, no sensor noise), world frame, about
+    /// the peg's tip: what the bridge estimates from the two wrist wrenches.
+    pub fn env_wrench(&self) -> controller::Wrench {
+        self.shared.world().scene.env_wrench()
+    }
+
+    /// The insertion depth as simulated, against the real hole, m.
+    pub fn depth(&self) -> f64 {
+        self.shared.world().scene.depth()
     }
 
     /// Why the scene stopped stepping, if it did (the physics diverged).

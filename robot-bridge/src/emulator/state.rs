@@ -4,9 +4,9 @@
 
 use super::EmulatorConfig;
 use super::arm::{ArmCommand, ArmModel};
-use super::coupled::ur_base;
 use super::script::{ServoProgram, WatchdogAction};
 use super::variables::{Input, Output, REGISTERS};
+use crate::frames::ur_base;
 use crate::rtde::Value;
 use controller::ur::{JointLimits, Joints, Ur5e};
 use nalgebra::{Isometry3, Vector3};

@@ -536,7 +536,7 @@ impl<'a> Payload<'a> {
 }
 
 /// Writes a package: header, then `body` fills the payload; the size is patched in afterwards.
-fn write_package(
+pub(crate) fn write_package(
     out: &mut Vec<u8>,
     ty: PackageType,
     body: impl FnOnce(&mut Vec<u8>) -> Result<(), EncodeError>,

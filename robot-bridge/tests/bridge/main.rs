@@ -5,6 +5,7 @@
 mod codec;
 mod coupled;
 mod emulator;
+mod episode;
 mod hotswap;
 mod safety;
 mod standard_client;

@@ -1,8 +1,7 @@
 //! Shared helpers: emulators on free loopback ports, a dashboard line client, the servo program.
 
 use robot_bridge::emulator::{Emulator, EmulatorConfig};
-use std::io::{BufRead, BufReader, Write};
-use std::net::{Ipv4Addr, SocketAddr, TcpStream};
+use std::net::{Ipv4Addr, SocketAddr};
 use std::time::Duration;
 
 /// The program the bridge will send: servoj on input registers 24-29, watchdog on int 24.
@@ -24,47 +23,29 @@ pub fn start(config: EmulatorConfig) -> Emulator {
     Emulator::start(config).expect("emulator starts on loopback")
 }
 
-/// A dashboard connection that reads the greeting and answers one line per command.
+/// The bridge's dashboard client, unwrapped for tests.
 pub struct Dashboard {
-    writer: TcpStream,
-    reader: BufReader<TcpStream>,
+    inner: robot_bridge::link::Dashboard,
     pub greeting: String,
 }
 
 impl Dashboard {
     pub fn connect(addr: SocketAddr) -> Dashboard {
-        let stream = TcpStream::connect(addr).expect("dashboard connects");
-        stream.set_nodelay(true).unwrap();
-        stream
-            .set_read_timeout(Some(Duration::from_secs(2)))
-            .unwrap();
-        let mut d = Dashboard {
-            writer: stream.try_clone().unwrap(),
-            reader: BufReader::new(stream),
-            greeting: String::new(),
-        };
-        d.greeting = d.line();
-        d
-    }
-
-    fn line(&mut self) -> String {
-        let mut line = String::new();
-        self.reader.read_line(&mut line).expect("dashboard answers");
-        line.trim_end().to_owned()
+        let inner = robot_bridge::link::Dashboard::connect(addr, Duration::from_secs(2))
+            .expect("dashboard connects");
+        let greeting = inner.greeting().to_owned();
+        Dashboard { inner, greeting }
     }
 
     pub fn command(&mut self, command: &str) -> String {
-        self.writer
-            .write_all(format!("{command}\n").as_bytes())
-            .unwrap();
-        self.line()
+        self.inner.command(command).expect("dashboard answers")
     }
 }
 
 /// Sends a program to the script port and closes the connection.
 pub fn send_program(addr: SocketAddr, program: &str) {
-    let mut s = TcpStream::connect(addr).expect("script port connects");
-    s.write_all(program.as_bytes()).unwrap();
+    robot_bridge::link::send_program(addr, program, Duration::from_secs(1))
+        .expect("script port takes the program");
 }
 
 /// Powers on and releases the brakes through the dashboard, as an operator would.

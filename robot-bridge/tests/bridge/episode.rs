@@ -1,0 +1,256 @@
+//! The bridge end to end on the coupled emulator: two emulated UR5e controllers on 127.0.0.2 and
+//! 127.0.0.3 over one rapier scene, the bridge's two RTDE links, its servo program on each
+//! script port, the control loop at 500 Hz with a policy at 20 Hz. A fresh policy's mean action
+//! is a small residual on the planner, which inserts the peg on the nominal task, so an episode
+//! must succeed; the F_env the bridge estimates from the wrists must match the scene's exact
+//! contact force; a policy hot-swapped mid-episode takes over while bad messages are refused;
+//! an emulator shut down mid-episode stops the bridge with the arm's error, and the other
+//! controller's watchdog pauses its program.
+
+use actor::env::{EnvParams, Scenario};
+use controller::task::{Env, Outcome};
+use lac_wire::signing::SigningKey;
+use learner::service::weights_message;
+use learner::{Learner, LearnerParams, Policy};
+use robot_bridge::client::ClientConfig;
+use robot_bridge::control::{ControlParams, CycleRecord};
+use robot_bridge::emulator::coupled::{CoupledArms, CoupledView};
+use robot_bridge::emulator::{Emulator, EmulatorConfig, RuntimeState};
+use robot_bridge::hotswap::{WeightsCheck, swap_channel};
+use robot_bridge::link::{ArmAddrs, Dashboard, Link, LinkError};
+use robot_bridge::run::{RunError, RunOptions, run_episode};
+use std::net::Ipv4Addr;
+use std::sync::mpsc;
+use std::time::Duration;
+
+fn env_params() -> EnvParams {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/lac.toml");
+    let cfg = lac_wire::config::load(path.as_ref()).expect("the shipped config loads");
+    EnvParams::from_config(&cfg, Scenario::NOMINAL)
+}
+
+fn learner_params() -> LearnerParams {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/lac.toml");
+    let cfg = lac_wire::config::load(path.as_ref()).expect("the shipped config loads");
+    LearnerParams {
+        replay_capacity: 1000,
+        ..LearnerParams::from_config(&cfg.sac)
+    }
+}
+
+/// A freshly initialised policy of the shipped config's shapes.
+fn policy(env: &EnvParams, seed: u64) -> Policy {
+    let spaces = actor::env::PegInHoleEnv::new(env.clone()).spaces();
+    Policy::from_learner(&Learner::new(&learner_params(), spaces, seed).expect("learner"))
+}
+
+/// Both controllers over one scene, powered up through their dashboards, and the bridge's links.
+struct Rig {
+    view: CoupledView,
+    emulators: Vec<Emulator>,
+    links: [Link; 2],
+}
+
+fn rig(env: &EnvParams) -> Rig {
+    let object = env.start_pose();
+    let hole = env.nominal_mouth(&env.target_center);
+    let CoupledArms { arms, view } = CoupledArms::new(&env.scene, &object, &hole, 3).unwrap();
+    let configs = view.emulator_configs(
+        [Ipv4Addr::new(127, 0, 0, 2), Ipv4Addr::new(127, 0, 0, 3)].map(EmulatorConfig::on_loopback),
+    );
+    let mut arms = arms.into_iter();
+    let emulators: Vec<Emulator> = configs
+        .into_iter()
+        .map(|config| {
+            Emulator::start_with_arm(config, Box::new(arms.next().unwrap())).expect("emulator")
+        })
+        .collect();
+    for e in &emulators {
+        let mut dashboard = Dashboard::connect(e.dashboard_addr(), Duration::from_secs(2)).unwrap();
+        dashboard
+            .power_up()
+            .expect("the dashboard powers the arm up");
+    }
+    let links = [0, 1].map(|arm| {
+        let e = &emulators[arm];
+        let addrs = ArmAddrs {
+            rtde: e.rtde_addr(),
+            script: e.script_addr(),
+            dashboard: e.dashboard_addr(),
+        };
+        Link::connect(addrs, client_config()).expect("the link connects")
+    });
+    Rig {
+        view,
+        emulators,
+        links,
+    }
+}
+
+/// Reads time out at 50 ms: the freshness limit.
+fn client_config() -> ClientConfig {
+    ClientConfig {
+        read_timeout: Duration::from_millis(50),
+        ..ClientConfig::default()
+    }
+}
+
+fn control_params(env: &EnvParams) -> ControlParams {
+    ControlParams::from_env(env, &env.target_center, 0.0, 0.05, false)
+}
+
+#[test]
+fn a_fresh_policy_on_the_planner_inserts_the_peg_through_both_emulated_arms() {
+    let env = env_params();
+    let mut rig = rig(&env);
+    let (_swapper, active) = swap_channel(policy(&env, 1), 1);
+    let view = &rig.view;
+    let mut contact = Vec::new(); // (|exact F_env|, |estimate - exact|) per cycle
+    let mut records = 0u64;
+    let report = run_episode(
+        &mut rig.links,
+        control_params(&env),
+        active,
+        &RunOptions::default(),
+        &mut |r: &CycleRecord| {
+            records += 1;
+            let exact = view.env_wrench().force;
+            contact.push((exact.norm(), (r.f_env.force - exact).norm()));
+        },
+    )
+    .expect("the episode runs");
+    assert_eq!(report.outcome, Outcome::Success, "{report:?}");
+    assert!(report.trip.is_none(), "{:?}", report.trip);
+    assert!(report.depth >= env.task.insertion_depth);
+    // The depth by kinematics agrees with the scene's against the real hole.
+    assert!(
+        (view.depth() - report.depth).abs() < 2e-3,
+        "{} vs {}",
+        view.depth(),
+        report.depth
+    );
+    assert!(report.max_force < env.task.f_max, "{}", report.max_force);
+    assert!(report.steps > 5 && report.steps < env.task.episode_steps);
+    assert_eq!(records, report.cycles);
+    // F_env from the two wrist wrenches (Eq. 2) tracks the scene's exact contact force within
+    // the two sensors' noise (0.3 N per component each); the tail is the dynamics the
+    // quasi-static estimate neglects and the scene stepping on between a package and this read.
+    let mut errors: Vec<f64> = contact.iter().map(|c| c.1).collect();
+    errors.sort_by(f64::total_cmp);
+    let median = errors[errors.len() / 2];
+    assert!(median < 1.5, "median |F_env error| {median} N");
+    assert!(
+        contact.iter().any(|c| c.0 > 1.0),
+        "the peg never touched the hole"
+    );
+    // The loop kept the controllers' pace: 2 ms periods, none missed by half a period.
+    let mean = report.periods.iter().sum::<f64>() / report.periods.len() as f64;
+    assert!((mean - 0.002).abs() < 2e-4, "mean period {mean}");
+    let missed = report.missed_cycles();
+    assert!(
+        missed * 100 < report.periods.len(),
+        "{missed} missed cycles"
+    );
+    assert!(view.fault().is_none());
+}
+
+#[test]
+fn a_policy_swapped_in_mid_episode_takes_over_and_bad_ones_are_refused() {
+    let env = env_params();
+    let mut rig = rig(&env);
+    let running = policy(&env, 1);
+    let key = SigningKey::from_bytes(&[9; 32]);
+    let mut check = WeightsCheck::new(&running, 1, key.verifying_key());
+    let (mut swapper, active) = swap_channel(running, 1);
+    let newer = policy(&env, 2);
+    let good = weights_message(&newer, 2, 2, Some(&key)).unwrap();
+    let unsigned = weights_message(&newer, 3, 3, None).unwrap();
+    let other_key = weights_message(&newer, 3, 3, Some(&SigningKey::from_bytes(&[1; 32]))).unwrap();
+    let (at_cycle, messages) = mpsc::channel::<u64>();
+    // The checking thread: told when the episode is 100 cycles in, it checks three bad
+    // messages and a good one, as the bridge's Zenoh subscriber does.
+    let checker = std::thread::spawn(move || {
+        messages.recv().expect("the episode reaches cycle 100");
+        let mut refused = Vec::new();
+        for bytes in [&unsigned, &other_key, &good] {
+            match check.check(bytes) {
+                Ok((version, policy)) => swapper.offer(version, policy),
+                Err(e) => refused.push(e.kind()),
+            }
+        }
+        while !swapper.flush() {
+            std::thread::yield_now();
+        }
+        refused
+    });
+    let mut versions = Vec::new();
+    let mut told = Some(at_cycle);
+    let report = run_episode(
+        &mut rig.links,
+        control_params(&env),
+        active,
+        &RunOptions::default(),
+        &mut |r: &CycleRecord| {
+            if r.cycle == 100 {
+                told.take().unwrap().send(r.cycle).unwrap();
+            }
+            if r.policy_step {
+                versions.push(r.policy_version);
+            }
+        },
+    )
+    .expect("the episode runs");
+    let refused = checker.join().unwrap();
+    assert_eq!(refused, ["signature", "signature"]);
+    assert_eq!(report.swaps.len(), 1, "{:?}", report.swaps);
+    assert_eq!(report.swaps[0].1, 2);
+    assert!(report.swaps[0].0 >= 100);
+    assert_eq!(report.policy_version, 2);
+    // The policy acted at version 1 first, then at version 2, without a gap in the steps.
+    assert_eq!(versions.first(), Some(&1));
+    assert_eq!(versions.last(), Some(&2));
+    assert_eq!(report.outcome, Outcome::Success, "{report:?}");
+    assert!(report.missed_cycles() * 100 < report.periods.len());
+}
+
+#[test]
+fn an_emulator_gone_mid_episode_stops_the_bridge_and_the_other_arm_pauses() {
+    let env = env_params();
+    let mut rig = rig(&env);
+    let (_swapper, active) = swap_channel(policy(&env, 1), 1);
+    let (at_cycle, kill) = mpsc::channel::<()>();
+    let second = rig.emulators.pop().unwrap();
+    let killer = std::thread::spawn(move || {
+        kill.recv().unwrap();
+        second.shutdown();
+    });
+    let mut told = Some(at_cycle);
+    let result = run_episode(
+        &mut rig.links,
+        control_params(&env),
+        active,
+        &RunOptions::default(),
+        &mut |r: &CycleRecord| {
+            if r.cycle == 200 {
+                told.take().unwrap().send(()).unwrap();
+            }
+        },
+    );
+    killer.join().unwrap();
+    // Either the closed connection is the error, or the read timed out first and the freshness
+    // limiter stopped the episode: both stop commanding and say why.
+    match result {
+        Err(RunError::Link {
+            arm: 1,
+            source: LinkError::Rtde(_),
+        }) => {}
+        Ok(report) if report.trip.is_some_and(|t| t.limiter == "state freshness") => {}
+        other => panic!("expected arm 1's link to fail, got {other:?}"),
+    }
+    // The bridge writes nothing more: arm 0's watchdog (10 Hz) pauses its program.
+    let first = &rig.emulators[0];
+    let paused = crate::support::wait_for(Duration::from_secs(2), || {
+        first.status().runtime == RuntimeState::Paused
+    });
+    assert!(paused, "{:?}", first.status());
+}
