@@ -414,6 +414,8 @@ impl Store {
                 series.eval.push(eval.clone());
                 ("eval", Change::Eval(eval))
             }
+            // No source key carries the bridge's state yet: dropped above as a key mismatch.
+            Telemetry::Bridge(_) => return self.drop_as("key_mismatch"),
             Telemetry::Heartbeat(heartbeat) => {
                 let entry = series.fleet.entry(heartbeat.actor).or_default();
                 entry.env_steps = entry.env_steps.max(heartbeat.env_steps);

@@ -90,6 +90,11 @@ pub fn telemetry_eval(run: &str) -> String {
     format!("{PREFIX}/{run}/telemetry/eval")
 }
 
+/// `lac/<run>/telemetry/bridge`: the robot bridge's periodic state.
+pub fn telemetry_bridge(run: &str) -> String {
+    format!("{PREFIX}/{run}/telemetry/bridge")
+}
+
 /// `lac/<run>/telemetry/**`: all telemetry (not heartbeats, which live under `actors/`).
 pub fn telemetry_all(run: &str) -> String {
     format!("{PREFIX}/{run}/telemetry/**")

@@ -608,6 +608,8 @@ pub enum Telemetry {
     Eval(EvalTelemetry),
     /// `"heartbeat"`: an actor's periodic sign of life.
     Heartbeat(Heartbeat),
+    /// `"bridge"`: the robot bridge's periodic state.
+    Bridge(BridgeTelemetry),
 }
 
 /// How an episode ended.
@@ -777,6 +779,56 @@ pub struct Heartbeat {
     pub wall_time_s: f64,
 }
 
+/// Where the robot bridge's safety supervisor stands.
+#[derive(Serialize, Deserialize, Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[serde(rename_all = "snake_case")]
+pub enum BridgeMode {
+    /// `"disarmed"`: not commanding until an operator arms it.
+    Disarmed,
+    /// `"armed"`: commanding the arms.
+    Armed,
+    /// `"held"`: a protective hold, the last safe targets repeated.
+    Held,
+    /// `"stopped"`: nothing commanded; the controllers' watchdogs pause their programs.
+    Stopped,
+}
+
+/// `"bridge"`: the robot bridge's state, sent about ten times a second while it runs.
+#[derive(Serialize, Deserialize, Debug, Clone, PartialEq)]
+pub struct BridgeTelemetry {
+    /// The supervisor's mode.
+    pub mode: BridgeMode,
+    /// Computing and checking only, never commanding.
+    pub dry_run: bool,
+    /// Why the last hold or stop tripped, or why the last episode could not run.
+    pub reason: Option<String>,
+    /// Episodes started since the bridge started, this one included.
+    pub episode: u64,
+    /// High-level steps into the episode.
+    pub step: u32,
+    /// How the episode ended, while it has not restarted.
+    pub outcome: Option<Outcome>,
+    /// The running policy's version.
+    pub policy_version: u64,
+    /// Weights messages refused (bad signature, not newer, wrong shapes, non-finite).
+    pub rejected_weights: u64,
+    /// Policies swapped in since the bridge started.
+    pub swaps: u64,
+    /// The contact force estimated from both wrists, N, world `[x, y, z]`.
+    pub f_env_n: [f64; 3],
+    /// Insertion depth by kinematics against the nominal hole, m.
+    pub depth_m: f64,
+    /// The largest `|F_env|` this episode, N.
+    pub max_force_n: f64,
+    /// Control cycles this episode.
+    pub cycles: u64,
+    /// The control period's 99th-percentile deviation from the controller's, over the last
+    /// report interval, µs.
+    pub period_jitter_us_p99: f64,
+    /// When it was sent, seconds since the Unix epoch.
+    pub wall_time_s: f64,
+}
+
 /// Commands to the whole run, tagged by `"type"`.
 #[derive(Serialize, Deserialize, Debug, Clone, PartialEq)]
 #[serde(tag = "type", rename_all = "snake_case")]
@@ -810,6 +862,7 @@ into_telemetry!(
     Learner(LearnerTelemetry),
     Eval(EvalTelemetry),
     Heartbeat(Heartbeat),
+    Bridge(BridgeTelemetry),
 );
 
 mod sealed {

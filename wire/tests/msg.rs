@@ -4,9 +4,9 @@
 use std::collections::BTreeMap;
 
 use lac_wire::msg::{
-    self, ActorLag, Control, DecodeError, EncodeError, EpisodeTelemetry, EvalTelemetry,
-    ForceSample, ForceTelemetry, Heartbeat, LearnerTelemetry, MAX_MESSAGE_BYTES, Outcome,
-    Telemetry, TransitionBatch, Weights, WireSpaces,
+    self, ActorLag, BridgeMode, BridgeTelemetry, Control, DecodeError, EncodeError,
+    EpisodeTelemetry, EvalTelemetry, ForceSample, ForceTelemetry, Heartbeat, LearnerTelemetry,
+    MAX_MESSAGE_BYTES, Outcome, Telemetry, TransitionBatch, Weights, WireSpaces,
 };
 use proptest::prelude::*;
 
@@ -76,6 +76,26 @@ fn heartbeat() -> Heartbeat {
         episodes: 12,
         steps_per_s: 38.5,
         paused: false,
+        wall_time_s: 1767225600.5,
+    }
+}
+
+fn bridge() -> BridgeTelemetry {
+    BridgeTelemetry {
+        mode: BridgeMode::Held,
+        dry_run: false,
+        reason: Some("contact force: |F| 61.2 N above 50 N".to_owned()),
+        episode: 2,
+        step: 37,
+        outcome: Some(Outcome::ForceLimit),
+        policy_version: 41,
+        rejected_weights: 3,
+        swaps: 1,
+        f_env_n: [0.5, -1.25, 61.2],
+        depth_m: 0.0125,
+        max_force_n: 61.2,
+        cycles: 925,
+        period_jitter_us_p99: 41.5,
         wall_time_s: 1767225600.5,
     }
 }
@@ -152,6 +172,13 @@ fn all_telemetry() -> Vec<Telemetry> {
         learner().into(),
         eval().into(),
         heartbeat().into(),
+        bridge().into(),
+        Telemetry::Bridge(BridgeTelemetry {
+            mode: BridgeMode::Armed,
+            reason: None,
+            outcome: None,
+            ..bridge()
+        }),
         Telemetry::Episode(EpisodeTelemetry {
             outcome: Outcome::ForceLimit,
             success: false,
