@@ -12,10 +12,9 @@ use std::time::{Duration, Instant};
 use robot_bridge::client::{ClientConfig, RobotState, RtdeClient, STATE_OUTPUTS};
 
 /// Each subcommand not built yet and the one line it prints.
-const NOT_BUILT: [(&str, &str); 3] = [
+const NOT_BUILT: [(&str, &str); 2] = [
     ("report", "issue 6: recordings and reports"),
     ("bench bridge", "issue 8: robot bridge"),
-    ("bridge", "issue 8: robot bridge"),
 ];
 
 fn workspace_root() -> &'static Path {
@@ -507,6 +506,21 @@ impl Running {
             .expect("a line on stdout within a minute")
     }
 
+    /// Waits up to a minute for the process to exit by itself; its exit code.
+    fn wait(mut self) -> Option<i32> {
+        let deadline = Instant::now() + Duration::from_secs(60);
+        loop {
+            if let Some(status) = self.child.try_wait().expect("waitable") {
+                return status.code();
+            }
+            assert!(
+                Instant::now() < deadline,
+                "lac did not exit within a minute"
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
     /// Sends SIGTERM and waits up to 10 s for the exit code.
     fn terminate(mut self) -> Option<i32> {
         let pid = nix::unistd::Pid::from_raw(self.child.id() as i32);
@@ -655,4 +669,185 @@ fn ur_sim_refuses_a_non_loopback_address_and_names_it() {
         "{err}"
     );
     assert_eq!(stdout(&output), "", "nothing was started");
+}
+
+/// A learner checkpoint of the shipped config's networks, freshly initialised (its mean action
+/// is a small residual on the planner), written to `path`.
+fn fresh_checkpoint(path: &Path) {
+    let cfg = lac_wire::config::load(&workspace_root().join("configs/lac.toml")).expect("config");
+    let env = nominal_env();
+    let spaces = controller::task::Env::spaces(&actor::env::PegInHoleEnv::new(env));
+    let params = learner::LearnerParams {
+        replay_capacity: 1,
+        ..learner::LearnerParams::from_config(&cfg.sac)
+    };
+    learner::Learner::new(&params, spaces, 5)
+        .expect("learner")
+        .save(path, &Default::default())
+        .expect("checkpoint written");
+}
+
+#[test]
+fn bridge_runs_an_episode_on_ur_sim_and_prints_its_report() {
+    let (sim, base, _clients) = ur_sim_on_free_ports(&[]);
+    let scratch = Scratch::new("bridge");
+    let checkpoint = scratch.0.join("learner.safetensors");
+    fresh_checkpoint(&checkpoint);
+    let base_s = base.to_string();
+    let bridge = Running::start(&[
+        "bridge",
+        "--port-base",
+        &base_s,
+        "--arm",
+        "--power-up",
+        "--checkpoint",
+        checkpoint.to_str().expect("utf-8 path"),
+    ]);
+    let report: serde_json::Value =
+        serde_json::from_str(&bridge.line()).expect("one JSON line per episode");
+    assert_eq!(report["episode"], 1, "{report}");
+    assert_eq!(report["success"], true, "{report}");
+    assert!(report["trip"].is_null(), "{report}");
+    let steps = report["steps"].as_u64().expect("steps");
+    assert!(steps > 5 && steps < 200, "{report}");
+    assert!(
+        report["depth_m"].as_f64().expect("depth") >= 0.03,
+        "{report}"
+    );
+    let cycles = report["cycles"].as_u64().expect("cycles");
+    assert!(
+        report["missed_cycles"].as_u64().expect("missed") * 100 < cycles,
+        "{report}"
+    );
+    assert_eq!(bridge.wait(), Some(0));
+    assert_eq!(sim.terminate(), Some(0));
+}
+
+#[test]
+fn bridge_needs_to_be_told_to_arm_or_dry_run_and_what_to_run() {
+    let output = lac(&["bridge", "--port-base", "40000"]);
+    assert_eq!(output.status.code(), Some(1));
+    assert!(
+        stderr(&output).contains("--arm commands the arms, --dry-run computes without commanding"),
+        "{}",
+        stderr(&output)
+    );
+    let output = lac(&["bridge", "--port-base", "40000", "--dry-run"]);
+    assert_eq!(output.status.code(), Some(1));
+    assert!(
+        stderr(&output).contains("--checkpoint FILE, or --public-key FILE"),
+        "{}",
+        stderr(&output)
+    );
+    let output = lac(&["bridge", "--arms", "127.0.0.2", "--arm"]);
+    assert_eq!(output.status.code(), Some(1));
+    assert!(
+        stderr(&output).contains("--arms takes two addresses"),
+        "{}",
+        stderr(&output)
+    );
+}
+
+/// A policy of the shipped config's networks, freshly initialised from `seed`.
+fn fresh_policy(seed: u64) -> learner::Policy {
+    let cfg = lac_wire::config::load(&workspace_root().join("configs/lac.toml")).expect("config");
+    let spaces = controller::task::Env::spaces(&actor::env::PegInHoleEnv::new(nominal_env()));
+    let params = learner::LearnerParams {
+        replay_capacity: 1,
+        ..learner::LearnerParams::from_config(&cfg.sac)
+    };
+    learner::Policy::from_learner(&learner::Learner::new(&params, spaces, seed).expect("learner"))
+}
+
+/// The next bridge telemetry message on `inbox`, within 30 s.
+fn bridge_telemetry(inbox: &lac_transport::Inbox) -> lac_wire::msg::BridgeTelemetry {
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while Instant::now() < deadline {
+        if let Some(m) = inbox.recv_timeout(Duration::from_millis(100)) {
+            match lac_wire::msg::decode_telemetry(&m.payload).expect("valid telemetry") {
+                lac_wire::msg::Telemetry::Bridge(b) => return b,
+                other => panic!("not bridge telemetry: {other:?}"),
+            }
+        }
+    }
+    panic!("no bridge telemetry within 30 s");
+}
+
+#[test]
+fn bridge_fetches_signed_weights_swaps_a_newer_policy_live_and_reports_on_zenoh() {
+    use lac_transport::zenoh::Wait as _;
+    let (sim, base, _clients) = ur_sim_on_free_ports(&[]);
+    let scratch = Scratch::new("bridge-zenoh");
+    let key = lac_wire::signing::SigningKey::from_bytes(&[3; 32]);
+    let (_, public) =
+        lac_wire::signing::write_key_pair(&scratch.0, "learner", &key).expect("key pair");
+    // The learner's side, as `lac learner` has it: a router on loopback, the latest weights
+    // served to a late joiner, newer ones published.
+    let endpoint = format!("tcp/127.0.0.1:{}", lac_transport::free_loopback_port());
+    let router = lac_transport::open(&lac_transport::TransportConfig::router(&endpoint))
+        .expect("router on loopback");
+    let run = "lac";
+    let latest = lac_transport::Latest::new(&router, &lac_wire::keys::weights(run)).unwrap();
+    let message = |policy: &learner::Policy, version: u64, key| {
+        learner::service::weights_message(policy, version, version, key).expect("weights")
+    };
+    latest.set(message(&fresh_policy(1), 1, Some(&key)));
+    let weights =
+        lac_transport::reliable_publisher(&router, &lac_wire::keys::weights(run)).unwrap();
+    let telemetry =
+        lac_transport::Inbox::new(&router, &lac_wire::keys::telemetry_bridge(run), 1024).unwrap();
+    let base_s = base.to_string();
+    let bridge = Running::start(&[
+        "bridge",
+        "--port-base",
+        &base_s,
+        "--arm",
+        "--power-up",
+        "--public-key",
+        public.to_str().expect("utf-8 path"),
+        "--connect",
+        &endpoint,
+    ]);
+    // Running on the fetched version 1.
+    let first = bridge_telemetry(&telemetry);
+    assert_eq!(first.policy_version, 1, "{first:?}");
+    assert_eq!(first.mode, lac_wire::msg::BridgeMode::Armed, "{first:?}");
+    // An unsigned version 3 is refused while the arms run on; then a signed version 2 is
+    // swapped in.
+    weights
+        .put(message(&fresh_policy(3), 3, None))
+        .wait()
+        .unwrap();
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while bridge_telemetry(&telemetry).rejected_weights == 0 {
+        assert!(
+            Instant::now() < deadline,
+            "the unsigned weights were never refused"
+        );
+    }
+    weights
+        .put(message(&fresh_policy(2), 2, Some(&key)))
+        .wait()
+        .unwrap();
+    let report: serde_json::Value =
+        serde_json::from_str(&bridge.line()).expect("one JSON line per episode");
+    assert_eq!(report["success"], true, "{report}");
+    assert_eq!(report["policy_version"], 2, "{report}");
+    assert_eq!(report["swaps"], 1, "{report}");
+    assert_eq!(bridge.wait(), Some(0));
+    let mut last = bridge_telemetry(&telemetry);
+    while let Some(m) = telemetry.try_recv() {
+        if let Ok(lac_wire::msg::Telemetry::Bridge(b)) = lac_wire::msg::decode_telemetry(&m.payload)
+        {
+            last = b;
+        }
+    }
+    assert_eq!(last.policy_version, 2, "{last:?}");
+    assert_eq!((last.swaps, last.rejected_weights), (1, 1), "{last:?}");
+    assert_eq!(
+        last.outcome,
+        Some(lac_wire::msg::Outcome::Success),
+        "{last:?}"
+    );
+    assert_eq!(sim.terminate(), Some(0));
 }

@@ -45,8 +45,9 @@ pub enum Command {
     Replay(ReplayArgs),
     /// Measure a component's speed against a baseline run in the same command
     Bench(BenchArgs),
-    /// Bridge a policy to the real UR5e arms (not built yet)
-    Bridge(Pending),
+    /// Run a policy on two UR e-Series arms over RTDE (or `lac ur-sim`'s emulated ones): the
+    /// double loop at 500 Hz, the policy at 20 Hz, signed weights hot-swapped live
+    Bridge(BridgeArgs),
     /// Run two emulated UR e-Series controllers for the bridge, both arms and the peg in one
     /// simulated scene (RTDE, script and dashboard servers on loopback)
     UrSim(UrSimArgs),
@@ -85,6 +86,63 @@ pub struct KeygenArgs {
     /// File name of the pair: <OUT>/<NAME>.key (secret, mode 0600) and <OUT>/<NAME>.pub.
     #[arg(long, default_value = "learner")]
     pub name: String,
+}
+
+/// `lac bridge`.
+#[derive(Args, Debug)]
+pub struct BridgeArgs {
+    /// The two controllers' addresses, arm 0's first, each on UR's standard ports (RTDE 30004,
+    /// script 30002, dashboard 29999).
+    #[arg(
+        long,
+        value_name = "IP,IP",
+        value_delimiter = ',',
+        default_value = "127.0.0.2,127.0.0.3",
+        conflicts_with = "port_base"
+    )]
+    pub arms: Vec<std::net::IpAddr>,
+    /// Both controllers on 127.0.0.1, ports N to N+5, as `lac ur-sim --port-base N` serves them.
+    #[arg(long, value_name = "N")]
+    pub port_base: Option<u16>,
+    /// Command the arms: arm the safety supervisor for the first episode (later ones, and any
+    /// after a fault, wait for `arm` on stdin).
+    #[arg(long, conflicts_with = "dry_run")]
+    pub arm: bool,
+    /// Compute and check everything, command nothing (no program is sent).
+    #[arg(long)]
+    pub dry_run: bool,
+    /// Power the arms on and release their brakes through the dashboard servers first, as an
+    /// operator does on the pendant.
+    #[arg(long)]
+    pub power_up: bool,
+    /// The policy to start with: a learner checkpoint (`learner.safetensors`) [default: the
+    /// learner's latest signed weights, fetched over Zenoh; needs --public-key].
+    #[arg(long, value_name = "FILE")]
+    pub checkpoint: Option<PathBuf>,
+    /// The learner's public key (`lac keygen`): join the run's Zenoh, take every newer policy
+    /// signed by it (hot-swap) and publish the bridge's telemetry. Without it, the bridge runs
+    /// the checkpoint alone.
+    #[arg(long, value_name = "FILE")]
+    pub public_key: Option<PathBuf>,
+    /// The learner's router.
+    #[arg(long, default_value = DEFAULT_ENDPOINT)]
+    pub connect: String,
+    /// Episodes to run, then exit.
+    #[arg(long, default_value_t = 1)]
+    pub episodes: u64,
+    /// The fully inserted peg's centroid, world m [default: task.target_center].
+    #[arg(long, value_name = "X,Y,Z", value_delimiter = ',')]
+    pub goal: Option<Vec<f64>>,
+    /// The largest hole-position error to expect, mm: the tip counts as in the bore up to this
+    /// far beyond the bore's radius from the nominal axis.
+    #[arg(long, value_name = "MM", default_value_t = 0.0)]
+    pub hole_error_mm: f64,
+    /// State older than this stops commanding, ms (the freshness limit).
+    #[arg(long, value_name = "MS", default_value_t = 50.0)]
+    pub max_state_age_ms: f64,
+    /// Zenoh settings.
+    #[command(flatten)]
+    pub zenoh: ZenohArgs,
 }
 
 /// `lac ur-sim`.

@@ -41,7 +41,7 @@ pub(crate) fn stop_flag(parent_pid: Option<u32>) -> Result<Arc<AtomicBool>> {
     Ok(stop)
 }
 
-fn transport(zenoh: &ZenohArgs, role: Role, endpoint: &str) -> TransportConfig {
+pub(crate) fn transport(zenoh: &ZenohArgs, role: Role, endpoint: &str) -> TransportConfig {
     let (listen, connect) = match role {
         Role::Router => (vec![endpoint.to_owned()], Vec::new()),
         _ => (Vec::new(), vec![endpoint.to_owned()]),

@@ -6,6 +6,7 @@
 
 mod bench;
 mod bench_transport;
+mod bridge;
 mod cli;
 mod config_file;
 mod dashboard;
@@ -52,7 +53,7 @@ fn run() -> Result<ExitCode> {
         Command::Report(p) => not_built("report", "issue 6: recordings and reports", p),
         Command::Replay(args) => replay::run(&args),
         Command::Bench(args) => bench::run(&args, cli.config.as_deref()),
-        Command::Bridge(p) => not_built("bridge", "issue 8: robot bridge", p),
+        Command::Bridge(args) => bridge::run(&args, cli.config.as_deref()),
         Command::UrSim(args) => ur_sim::run(&args, cli.config.as_deref()),
         Command::Keygen(args) => keygen(&args),
     }

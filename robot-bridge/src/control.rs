@@ -153,6 +153,8 @@ pub struct CycleRecord {
     pub policy_version: u64,
     /// The supervisor's answer.
     pub gate: Gate,
+    /// The supervisor's mode after it.
+    pub mode: crate::safety::Mode,
     /// The policy swapped in before this cycle, if one was.
     pub swapped: Option<u64>,
     /// The episode's outcome after this cycle.
@@ -163,14 +165,15 @@ pub struct CycleRecord {
     pub reward: Option<f64>,
 }
 
-/// One episode's control on two arms.
-pub struct ControlLoop {
+/// One episode's control on two arms, running the policy it borrows (so that a policy swapped
+/// in during one episode runs the next).
+pub struct ControlLoop<'p> {
     p: ControlParams,
     bases: [UnitQuaternion<f64>; 2],
     control: DoubleLoop,
     insertion: Insertion,
     supervisor: Supervisor,
-    policy: ActivePolicy,
+    policy: &'p mut ActivePolicy,
     measured: Measured,
     qd: [Joints; 2],
     object: Isometry3<f64>,
@@ -196,7 +199,7 @@ pub struct ControlLoop {
     episode_return: f64,
 }
 
-impl std::fmt::Debug for ControlLoop {
+impl std::fmt::Debug for ControlLoop<'_> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("ControlLoop")
             .field("cycle", &self.cycle)
@@ -223,16 +226,16 @@ fn checked(states: &[RobotState; 2]) -> Result<(), ControlLoopError> {
     Ok(())
 }
 
-impl ControlLoop {
+impl<'p> ControlLoop<'p> {
     /// An episode starting from both arms' current state, under `policy`, disarmed.
     ///
     /// # Errors
     /// A state that is not finite.
     pub fn new(
         p: ControlParams,
-        policy: ActivePolicy,
+        policy: &'p mut ActivePolicy,
         states: &[RobotState; 2],
-    ) -> Result<ControlLoop, ControlLoopError> {
+    ) -> Result<ControlLoop<'p>, ControlLoopError> {
         checked(states)?;
         let bases = p.chain.arms.map(|arm| ur_base(&arm.base).rotation);
         let q = states.map(|s| Joints::from_row_slice(&s.actual_q));
@@ -464,6 +467,7 @@ impl ControlLoop {
             impedance: self.control.action().impedance,
             policy_version: self.policy.version(),
             gate,
+            mode: self.supervisor.mode(),
             swapped,
             outcome: self.outcome,
             policy_step,

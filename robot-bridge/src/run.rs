@@ -117,6 +117,16 @@ impl EpisodeReport {
     }
 }
 
+/// The 99th percentile of `|period - nominal|` over `periods` (s), in µs; 0 for no periods.
+pub fn jitter_p99_us(periods: &[f64], nominal: f64) -> f64 {
+    let mut deviations: Vec<f64> = periods.iter().map(|p| (p - nominal).abs() * 1e6).collect();
+    deviations.sort_by(f64::total_cmp);
+    match deviations.len() {
+        0 => 0.0,
+        n => deviations[(n * 99 / 100).min(n - 1)],
+    }
+}
+
 fn link_err(arm: usize) -> impl Fn(LinkError) -> RunError {
     move |source| RunError::Link { arm, source }
 }
@@ -126,8 +136,20 @@ fn is_timeout(e: &LinkError) -> bool {
     matches!(e, LinkError::Rtde(ClientError::Timeout { .. }))
 }
 
+/// When a cycle ran, as the bridge's clock saw it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CycleTiming {
+    /// The time since the previous cycle's write, s (`None` for the first write, and for a
+    /// cycle that wrote nothing).
+    pub period: Option<f64>,
+    /// From the second arm's state arriving to the targets written, s (0 if nothing was
+    /// written).
+    pub latency: f64,
+}
+
 /// Runs one episode on `links` under `policy` (see the module docs). `observe` sees every
-/// cycle's record.
+/// cycle's record and timing and returns whether to go on: `false` ends the episode there (an
+/// operator's stop), with the outcome as it stands.
 ///
 /// # Errors
 /// A link that fails (other than a read timeout, which stops the episode with the freshness
@@ -135,9 +157,9 @@ fn is_timeout(e: &LinkError) -> bool {
 pub fn run_episode(
     links: &mut [Link; 2],
     params: ControlParams,
-    policy: ActivePolicy,
+    policy: &mut ActivePolicy,
     options: &RunOptions,
-    observe: &mut dyn FnMut(&CycleRecord),
+    observe: &mut dyn FnMut(&CycleRecord, &CycleTiming) -> bool,
 ) -> Result<EpisodeReport, RunError> {
     let dry_run = params.dry_run;
     let capacity = (params.task.episode_steps + 1) * params.control.substeps + 16;
@@ -167,6 +189,7 @@ pub fn run_episode(
     let mut last_write: Option<Instant> = None;
     let mut received = [Instant::now(); 2];
     let mut states = states;
+    let mut cycles = 0;
     loop {
         let mut stale = false;
         for arm in 0..2 {
@@ -190,17 +213,22 @@ pub fn run_episode(
             continue;
         }
         let record = control.cycle(&states, ages)?;
+        let mut timing = CycleTiming {
+            period: None,
+            latency: 0.0,
+        };
         if let Decision::Command(q) = record.gate.decision {
             for (arm, link) in links.iter_mut().enumerate() {
                 link.write(&q[arm]).map_err(link_err(arm))?;
             }
             let written = Instant::now();
-            if let Some(last) = last_write
-                && report.periods.len() < report.periods.capacity()
-            {
-                report
-                    .periods
-                    .push(written.duration_since(last).as_secs_f64());
+            timing.latency = written.duration_since(now).as_secs_f64();
+            if let Some(last) = last_write {
+                let period = written.duration_since(last).as_secs_f64();
+                timing.period = Some(period);
+                if report.periods.len() < report.periods.capacity() {
+                    report.periods.push(period);
+                }
             }
             last_write = Some(written);
         }
@@ -209,9 +237,10 @@ pub fn run_episode(
         {
             report.swaps.push((record.cycle, version));
         }
-        observe(&record);
+        cycles = record.cycle + 1;
+        let go_on = observe(&record, &timing);
         let limit = options.max_cycles.is_some_and(|m| record.cycle + 1 >= m);
-        if record.gate.tripped.is_some() || record.outcome != Outcome::Running || limit {
+        if !go_on || record.gate.tripped.is_some() || record.outcome != Outcome::Running || limit {
             report.trip = control.trip();
             break;
         }
@@ -222,7 +251,7 @@ pub fn run_episode(
     report.depth = control.depth();
     report.episode_return = control.episode_return();
     report.policy_version = control.policy_version();
-    report.cycles = report.periods.len() as u64 + 1;
+    report.cycles = cycles;
     Ok(report)
 }
 

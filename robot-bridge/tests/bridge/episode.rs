@@ -18,7 +18,7 @@ use robot_bridge::emulator::coupled::{CoupledArms, CoupledView};
 use robot_bridge::emulator::{Emulator, EmulatorConfig, RuntimeState};
 use robot_bridge::hotswap::{WeightsCheck, swap_channel};
 use robot_bridge::link::{ArmAddrs, Dashboard, Link, LinkError};
-use robot_bridge::run::{RunError, RunOptions, run_episode};
+use robot_bridge::run::{CycleTiming, RunError, RunOptions, run_episode};
 use std::net::Ipv4Addr;
 use std::sync::mpsc;
 use std::time::Duration;
@@ -103,19 +103,20 @@ fn control_params(env: &EnvParams) -> ControlParams {
 fn a_fresh_policy_on_the_planner_inserts_the_peg_through_both_emulated_arms() {
     let env = env_params();
     let mut rig = rig(&env);
-    let (_swapper, active) = swap_channel(policy(&env, 1), 1);
+    let (_swapper, mut active) = swap_channel(policy(&env, 1), 1);
     let view = &rig.view;
     let mut contact = Vec::new(); // (|exact F_env|, |estimate - exact|) per cycle
     let mut records = 0u64;
     let report = run_episode(
         &mut rig.links,
         control_params(&env),
-        active,
+        &mut active,
         &RunOptions::default(),
-        &mut |r: &CycleRecord| {
+        &mut |r: &CycleRecord, _: &CycleTiming| {
             records += 1;
             let exact = view.env_wrench().force;
             contact.push((exact.norm(), (r.f_env.force - exact).norm()));
+            true
         },
     )
     .expect("the episode runs");
@@ -161,7 +162,7 @@ fn a_policy_swapped_in_mid_episode_takes_over_and_bad_ones_are_refused() {
     let running = policy(&env, 1);
     let key = SigningKey::from_bytes(&[9; 32]);
     let mut check = WeightsCheck::new(&running, 1, key.verifying_key());
-    let (mut swapper, active) = swap_channel(running, 1);
+    let (mut swapper, mut active) = swap_channel(running, 1);
     let newer = policy(&env, 2);
     let good = weights_message(&newer, 2, 2, Some(&key)).unwrap();
     let unsigned = weights_message(&newer, 3, 3, None).unwrap();
@@ -188,15 +189,16 @@ fn a_policy_swapped_in_mid_episode_takes_over_and_bad_ones_are_refused() {
     let report = run_episode(
         &mut rig.links,
         control_params(&env),
-        active,
+        &mut active,
         &RunOptions::default(),
-        &mut |r: &CycleRecord| {
+        &mut |r: &CycleRecord, _: &CycleTiming| {
             if r.cycle == 100 {
                 told.take().unwrap().send(r.cycle).unwrap();
             }
             if r.policy_step {
                 versions.push(r.policy_version);
             }
+            true
         },
     )
     .expect("the episode runs");
@@ -217,7 +219,7 @@ fn a_policy_swapped_in_mid_episode_takes_over_and_bad_ones_are_refused() {
 fn an_emulator_gone_mid_episode_stops_the_bridge_and_the_other_arm_pauses() {
     let env = env_params();
     let mut rig = rig(&env);
-    let (_swapper, active) = swap_channel(policy(&env, 1), 1);
+    let (_swapper, mut active) = swap_channel(policy(&env, 1), 1);
     let (at_cycle, kill) = mpsc::channel::<()>();
     let second = rig.emulators.pop().unwrap();
     let killer = std::thread::spawn(move || {
@@ -228,12 +230,13 @@ fn an_emulator_gone_mid_episode_stops_the_bridge_and_the_other_arm_pauses() {
     let result = run_episode(
         &mut rig.links,
         control_params(&env),
-        active,
+        &mut active,
         &RunOptions::default(),
-        &mut |r: &CycleRecord| {
+        &mut |r: &CycleRecord, _: &CycleTiming| {
             if r.cycle == 200 {
                 told.take().unwrap().send(()).unwrap();
             }
+            true
         },
     );
     killer.join().unwrap();
