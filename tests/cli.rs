@@ -12,10 +12,7 @@ use std::time::{Duration, Instant};
 use robot_bridge::client::{ClientConfig, RobotState, RtdeClient, STATE_OUTPUTS};
 
 /// Each subcommand not built yet and the one line it prints.
-const NOT_BUILT: [(&str, &str); 2] = [
-    ("report", "issue 6: recordings and reports"),
-    ("bench bridge", "issue 8: robot bridge"),
-];
+const NOT_BUILT: [(&str, &str); 1] = [("report", "issue 6: recordings and reports")];
 
 fn workspace_root() -> &'static Path {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -114,6 +111,8 @@ fn help_lists_every_subcommand() {
         "plot",
         "keygen",
         "ur-sim",
+        "bridge",
+        "bench",
     ]) {
         assert!(
             help.lines()
@@ -850,4 +849,31 @@ fn bridge_fetches_signed_weights_swaps_a_newer_policy_live_and_reports_on_zenoh(
         "{last:?}"
     );
     assert_eq!(sim.terminate(), Some(0));
+}
+
+#[test]
+fn bench_bridge_prints_the_period_jitter_with_and_without_swaps() {
+    let output = lac(&["bench", "bridge", "--json", "--episodes", "1"]);
+    assert_eq!(output.status.code(), Some(0), "{}", stderr(&output));
+    let report: serde_json::Value =
+        serde_json::from_str(&stdout(&output)).expect("one JSON object");
+    let number = |k: &str| {
+        report[k]
+            .as_f64()
+            .unwrap_or_else(|| panic!("{k} in {report}"))
+    };
+    assert!(number("period_jitter_us_p99") >= 0.0, "{report}");
+    assert!(number("period_jitter_us_p99_swap") >= 0.0, "{report}");
+    let extra = number("period_jitter_us_p99_swap") - number("period_jitter_us_p99");
+    assert!(
+        (number("extra_jitter_us_p99") - extra).abs() < 1e-6,
+        "{report}"
+    );
+    assert_eq!(report["period_us"], 2000.0, "{report}");
+    // Policies were swapped in during the episode, and the three bad messages refused.
+    assert!(number("swaps") >= 1.0, "{report}");
+    for kind in ["policy", "architecture", "signature"] {
+        assert_eq!(report["rejected"][kind], 1, "{report}");
+    }
+    assert_eq!(report["successes_swap"], 1, "{report}");
 }

@@ -15,17 +15,16 @@ use controller::task::Env;
 use nalgebra::{Isometry3, Vector3};
 
 use crate::cli::{BenchArgs, BenchTarget};
-use crate::{Pending, config_file, not_built, print};
+use crate::{config_file, print};
 
 /// Runs the benchmark `args.target`.
 pub fn run(args: &BenchArgs, config: Option<&std::path::Path>) -> Result<ExitCode> {
-    let pending = || Pending { args: Vec::new() };
     match args.target {
         BenchTarget::Controller => controller(args, config),
         BenchTarget::Env => env(args, config),
         BenchTarget::Learner => learner(args, config),
         BenchTarget::Transport => crate::bench_transport::run(args, config),
-        BenchTarget::Bridge => not_built("bench bridge", "issue 8: robot bridge", pending()),
+        BenchTarget::Bridge => crate::bench_bridge::run(args, config),
     }
 }
 

@@ -229,6 +229,20 @@ pub struct BenchArgs {
     /// Threads for the learner's update (learner, default 1).
     #[arg(long)]
     pub threads: Option<usize>,
+    /// Episodes of each kind, without and with hot-swaps (bridge, default 3).
+    #[arg(long)]
+    pub episodes: Option<usize>,
+    /// Assembly trials with a hole error in `task.hole_error_mm` the bridge does not know
+    /// (bridge, default none).
+    #[arg(long)]
+    pub trials: Option<usize>,
+    /// The policy to run: a learner checkpoint (bridge) [default: a fresh policy, a small
+    /// residual on the planner].
+    #[arg(long, value_name = "FILE")]
+    pub checkpoint: Option<PathBuf>,
+    /// Seed of the trials' hole errors (bridge, default 7).
+    #[arg(long)]
+    pub seed: Option<u64>,
 }
 
 /// The benchmark targets.
@@ -242,7 +256,8 @@ pub enum BenchTarget {
     Learner,
     /// Transport throughput and latency.
     Transport,
-    /// The bridge's control-period jitter (not built yet: issue 8).
+    /// The bridge's control-period jitter on two emulated arms, with and without hot-swaps;
+    /// with --trials, assembly trials with a hole error.
     Bridge,
 }
 

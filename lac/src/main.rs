@@ -5,6 +5,7 @@
 //! differs from its recording.
 
 mod bench;
+mod bench_bridge;
 mod bench_transport;
 mod bridge;
 mod cli;
@@ -14,6 +15,7 @@ mod distributed;
 mod eval;
 mod logging;
 mod plot;
+mod priority;
 mod replay;
 mod train;
 mod ur_sim;

@@ -104,6 +104,9 @@ pub struct EpisodeReport {
     /// The time between successive cycles' writes, s (one per commanded cycle after the
     /// first).
     pub periods: Vec<f64>,
+    /// From the second arm's state arriving to the targets written, s, per commanded cycle:
+    /// the bridge's own share of each period.
+    pub latencies: Vec<f64>,
     /// The controller's period, s.
     pub nominal_period: f64,
 }
@@ -184,6 +187,7 @@ pub fn run_episode(
         policy_version: control.policy_version(),
         swaps: Vec::with_capacity(16),
         periods: Vec::with_capacity(capacity),
+        latencies: Vec::with_capacity(capacity),
         nominal_period,
     };
     let mut last_write: Option<Instant> = None;
@@ -223,6 +227,9 @@ pub fn run_episode(
             }
             let written = Instant::now();
             timing.latency = written.duration_since(now).as_secs_f64();
+            if report.latencies.len() < report.latencies.capacity() {
+                report.latencies.push(timing.latency);
+            }
             if let Some(last) = last_write {
                 let period = written.duration_since(last).as_secs_f64();
                 timing.period = Some(period);

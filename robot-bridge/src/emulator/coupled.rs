@@ -318,3 +318,41 @@ impl CoupledArms {
         })
     }
 }
+
+/// Two running emulated controllers over one coupled scene.
+#[derive(Debug)]
+pub struct CoupledPair {
+    /// The shared scene, read-only.
+    pub view: CoupledView,
+    /// Arm 0's controller, then arm 1's.
+    pub emulators: [super::Emulator; 2],
+}
+
+impl CoupledPair {
+    /// Builds the scene ([`CoupledArms::new`]) and starts a controller for each arm on
+    /// `configs` (their initial joints and TCP replaced by the scene's,
+    /// [`CoupledView::emulator_configs`]).
+    ///
+    /// # Errors
+    /// An arm that cannot reach the start pose, or a controller that cannot start (its
+    /// config invalid, its ports taken).
+    pub fn start(
+        params: &SceneParams,
+        object: &Isometry3<f64>,
+        hole: &Isometry3<f64>,
+        seed: u64,
+        configs: [EmulatorConfig; 2],
+    ) -> Result<CoupledPair, super::EmulatorError> {
+        let CoupledArms { arms, view } = CoupledArms::new(params, object, hole, seed)
+            .map_err(|e| super::EmulatorError::Scene(e.to_string()))?;
+        configs.iter().try_for_each(EmulatorConfig::validate)?;
+        let [c0, c1] = view.emulator_configs(configs);
+        let [a0, a1] = arms;
+        let e0 = super::Emulator::start_with_arm(c0, Box::new(a0))?;
+        let e1 = super::Emulator::start_with_arm(c1, Box::new(a1))?;
+        Ok(CoupledPair {
+            view,
+            emulators: [e0, e1],
+        })
+    }
+}

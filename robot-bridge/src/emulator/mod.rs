@@ -74,6 +74,9 @@ pub enum EmulatorError {
         /// Why.
         source: io::Error,
     },
+    /// The coupled scene could not be built.
+    #[error("cannot build the coupled scene: {0}")]
+    Scene(String),
     /// A listener could not be bound.
     #[error("cannot listen on {addr} for the {server}: {source}")]
     Bind {
@@ -418,6 +421,15 @@ impl Emulator {
     /// The RTDE server's address.
     pub fn rtde_addr(&self) -> SocketAddr {
         self.rtde
+    }
+
+    /// All three ports, as the bridge addresses a controller.
+    pub fn arm_addrs(&self) -> crate::link::ArmAddrs {
+        crate::link::ArmAddrs {
+            rtde: self.rtde,
+            script: self.script,
+            dashboard: self.dashboard,
+        }
     }
 
     /// The script port's address.

@@ -14,10 +14,10 @@ use learner::service::weights_message;
 use learner::{Learner, LearnerParams, Policy};
 use robot_bridge::client::ClientConfig;
 use robot_bridge::control::{ControlParams, CycleRecord};
-use robot_bridge::emulator::coupled::{CoupledArms, CoupledView};
+use robot_bridge::emulator::coupled::{CoupledPair, CoupledView};
 use robot_bridge::emulator::{Emulator, EmulatorConfig, RuntimeState};
 use robot_bridge::hotswap::{WeightsCheck, swap_channel};
-use robot_bridge::link::{ArmAddrs, Dashboard, Link, LinkError};
+use robot_bridge::link::{Dashboard, Link, LinkError};
 use robot_bridge::run::{CycleTiming, RunError, RunOptions, run_episode};
 use std::net::Ipv4Addr;
 use std::sync::mpsc;
@@ -54,17 +54,10 @@ struct Rig {
 fn rig(env: &EnvParams) -> Rig {
     let object = env.start_pose();
     let hole = env.nominal_mouth(&env.target_center);
-    let CoupledArms { arms, view } = CoupledArms::new(&env.scene, &object, &hole, 3).unwrap();
-    let configs = view.emulator_configs(
-        [Ipv4Addr::new(127, 0, 0, 2), Ipv4Addr::new(127, 0, 0, 3)].map(EmulatorConfig::on_loopback),
-    );
-    let mut arms = arms.into_iter();
-    let emulators: Vec<Emulator> = configs
-        .into_iter()
-        .map(|config| {
-            Emulator::start_with_arm(config, Box::new(arms.next().unwrap())).expect("emulator")
-        })
-        .collect();
+    let configs =
+        [Ipv4Addr::new(127, 0, 0, 2), Ipv4Addr::new(127, 0, 0, 3)].map(EmulatorConfig::on_loopback);
+    let CoupledPair { view, emulators } =
+        CoupledPair::start(&env.scene, &object, &hole, 3, configs).expect("both controllers");
     for e in &emulators {
         let mut dashboard = Dashboard::connect(e.dashboard_addr(), Duration::from_secs(2)).unwrap();
         dashboard
@@ -72,17 +65,11 @@ fn rig(env: &EnvParams) -> Rig {
             .expect("the dashboard powers the arm up");
     }
     let links = [0, 1].map(|arm| {
-        let e = &emulators[arm];
-        let addrs = ArmAddrs {
-            rtde: e.rtde_addr(),
-            script: e.script_addr(),
-            dashboard: e.dashboard_addr(),
-        };
-        Link::connect(addrs, client_config()).expect("the link connects")
+        Link::connect(emulators[arm].arm_addrs(), client_config()).expect("the link connects")
     });
     Rig {
         view,
-        emulators,
+        emulators: emulators.into(),
         links,
     }
 }

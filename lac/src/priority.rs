@@ -1,0 +1,39 @@
+//! Thread scheduling for the robot bridge: the control thread real-time where the system
+//! allows it, the weights checker in the background, so that checking a 300 KB policy never
+//! delays a control cycle on a machine with few cores.
+//!
+//! The libc calls are the only unsafe code in the project: neither std nor nix wraps
+//! `sched_setscheduler`.
+
+use std::io;
+
+/// Runs the calling thread under `SCHED_FIFO` at `priority` (1-99). Needs root or
+/// `CAP_SYS_NICE` (a real-time kernel for guarantees); the error says why it was refused.
+#[allow(unsafe_code)]
+pub fn realtime(priority: i32) -> io::Result<()> {
+    let param = nix::libc::sched_param {
+        sched_priority: priority,
+    };
+    // SAFETY: `param` is a valid, initialised sched_param that outlives the call; pid 0 is the
+    // calling thread.
+    let rc = unsafe { nix::libc::sched_setscheduler(0, nix::libc::SCHED_FIFO, &param) };
+    if rc == 0 {
+        Ok(())
+    } else {
+        Err(io::Error::last_os_error())
+    }
+}
+
+/// Moves the calling thread to `SCHED_IDLE`: it runs only on a CPU nothing else wants (a
+/// thread spawned by a real-time one inherits `SCHED_FIFO`; this undoes that too).
+#[allow(unsafe_code)]
+pub fn background() -> io::Result<()> {
+    let param = nix::libc::sched_param { sched_priority: 0 };
+    // SAFETY: as in `realtime`.
+    let rc = unsafe { nix::libc::sched_setscheduler(0, nix::libc::SCHED_IDLE, &param) };
+    if rc == 0 {
+        Ok(())
+    } else {
+        Err(io::Error::last_os_error())
+    }
+}
