@@ -125,6 +125,7 @@ async fn runs(State(state): State<AppState>) -> Response {
                 "eval": s.eval.len(),
                 "force_samples": s.forces.len(),
                 "events": s.events.len(),
+                "bridge": s.bridge.len(),
                 "learner_alive": s.learner_alive,
             })
         })

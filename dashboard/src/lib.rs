@@ -17,7 +17,7 @@
 //! | --- | --- |
 //! | `GET /` | the page (`assets/index.html`, `app.js`, uPlot) |
 //! | `GET /api/runs` | the runs heard of, with their group and how many points each series holds |
-//! | `GET /api/series[?run=a,b]` | `{"seq": N, "runs": {name: series}}`: every kept point of the runs |
+//! | `GET /api/series[?run=a,b]` | `{"seq": N, "runs": {name: series}}`: every kept point of the runs ([`store::RunSeries`]) |
 //! | `GET /api/stats` | messages received, accepted by type, dropped by reason; browsers connected |
 //! | `GET /api/events` | server-sent events: `update` (one accepted message, with its `seq`), `resync` |
 //!

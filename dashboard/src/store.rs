@@ -10,7 +10,7 @@ use std::collections::{BTreeMap, VecDeque};
 
 use lac_wire::keys;
 use lac_wire::msg::{
-    self, EpisodeTelemetry, EvalTelemetry, ForceSample, ForceTelemetry, Heartbeat,
+    self, BridgeTelemetry, EpisodeTelemetry, EvalTelemetry, ForceSample, ForceTelemetry, Heartbeat,
     LearnerTelemetry, Outcome, Telemetry,
 };
 use serde::Serialize;
@@ -28,6 +28,8 @@ pub struct Limits {
     pub force_samples: usize,
     /// Events (successes, safety terminations) kept per run.
     pub events: usize,
+    /// Robot bridge states kept per run (ten a second: 6 000 is ten minutes).
+    pub bridge: usize,
     /// Runs kept at most; telemetry of a further run is dropped as `too_many_runs`.
     pub runs: usize,
 }
@@ -40,6 +42,7 @@ impl Default for Limits {
             eval: 1_000,
             force_samples: 5_000,
             events: 1_000,
+            bridge: 6_000,
             runs: 64,
         }
     }
@@ -164,6 +167,10 @@ pub struct RunSeries {
     pub fleet: BTreeMap<u32, FleetEntry>,
     /// Whether the learner's liveliness token is held (`None`: never seen).
     pub learner_alive: Option<bool>,
+    /// The robot bridge's states, oldest first.
+    pub bridge: Ring<BridgeTelemetry>,
+    /// The robot bridge's latest state (`None`: no bridge has reported in this run).
+    pub bridge_latest: Option<BridgeTelemetry>,
 }
 
 impl RunSeries {
@@ -176,6 +183,8 @@ impl RunSeries {
             events: Ring::new(limits.events),
             fleet: BTreeMap::new(),
             learner_alive: None,
+            bridge: Ring::new(limits.bridge),
+            bridge_latest: None,
         }
     }
 
@@ -221,6 +230,8 @@ pub enum Change {
     Eval(EvalTelemetry),
     /// An actor's heartbeat.
     Heartbeat(Heartbeat),
+    /// The robot bridge's state.
+    Bridge(BridgeTelemetry),
     /// A liveliness token came or went: an actor's (`actor` set) or the learner's.
     Presence {
         /// The actor, or `None` for the learner.
@@ -266,6 +277,7 @@ enum Source {
     Learner,
     Eval,
     Heartbeat(u32),
+    Bridge,
 }
 
 /// The run and source a key names, for the keys the dashboard subscribes to.
@@ -278,6 +290,7 @@ fn parse_key(key: &str) -> Option<(&str, Source)> {
     let source = match rest.as_slice() {
         ["telemetry", "learner"] => Source::Learner,
         ["telemetry", "eval"] => Source::Eval,
+        ["telemetry", "bridge"] => Source::Bridge,
         ["telemetry", "episode", _] => Source::Episode(keys::actor_from_key(key)?),
         ["telemetry", "forces", _] => Source::Forces(keys::actor_from_key(key)?),
         ["actors", _, "heartbeat"] => Source::Heartbeat(keys::actor_from_key(key)?),
@@ -344,7 +357,9 @@ impl Store {
             (Source::Episode(a), Telemetry::Episode(e)) => *a == e.actor,
             (Source::Forces(a), Telemetry::Forces(f)) => *a == f.actor,
             (Source::Heartbeat(a), Telemetry::Heartbeat(h)) => *a == h.actor,
-            (Source::Learner, Telemetry::Learner(_)) | (Source::Eval, Telemetry::Eval(_)) => true,
+            (Source::Learner, Telemetry::Learner(_))
+            | (Source::Eval, Telemetry::Eval(_))
+            | (Source::Bridge, Telemetry::Bridge(_)) => true,
             _ => false,
         };
         if !matches {
@@ -414,8 +429,11 @@ impl Store {
                 series.eval.push(eval.clone());
                 ("eval", Change::Eval(eval))
             }
-            // No source key carries the bridge's state yet: dropped above as a key mismatch.
-            Telemetry::Bridge(_) => return self.drop_as("key_mismatch"),
+            Telemetry::Bridge(bridge) => {
+                series.bridge.push(bridge.clone());
+                series.bridge_latest = Some(bridge.clone());
+                ("bridge", Change::Bridge(bridge))
+            }
             Telemetry::Heartbeat(heartbeat) => {
                 let entry = series.fleet.entry(heartbeat.actor).or_default();
                 entry.env_steps = entry.env_steps.max(heartbeat.env_steps);
@@ -548,6 +566,118 @@ mod tests {
         assert_eq!(dropped["unknown_key"], 1);
         assert_eq!(store.counters().received, 4);
         assert_eq!(store.seq(), 0);
+        assert!(store.runs().is_empty());
+    }
+
+    fn bridge(step: u32, mode: msg::BridgeMode, reason: Option<&str>) -> BridgeTelemetry {
+        BridgeTelemetry {
+            mode,
+            dry_run: false,
+            reason: reason.map(str::to_owned),
+            episode: 1,
+            step,
+            outcome: None,
+            policy_version: 4,
+            rejected_weights: 0,
+            swaps: 1,
+            f_env_n: [0.0, 0.0, f64::from(step)],
+            depth_m: 0.001 * f64::from(step),
+            max_force_n: f64::from(step),
+            cycles: 25 * u64::from(step),
+            period_jitter_us_p99: 12.5,
+            wall_time_s: 1.0 + f64::from(step),
+        }
+    }
+
+    fn bridge_json(b: BridgeTelemetry) -> Vec<u8> {
+        msg::encode_json(&Telemetry::Bridge(b)).expect("finite")
+    }
+
+    #[test]
+    fn bridge_states_are_bounded_and_the_latest_is_kept() {
+        let mut store = Store::new(Limits {
+            bridge: 2,
+            ..Limits::default()
+        });
+        let key = keys::telemetry_bridge("r");
+        for step in 0..3 {
+            let update = store
+                .ingest(
+                    &key,
+                    &bridge_json(bridge(step, msg::BridgeMode::Armed, None)),
+                )
+                .expect("accepted");
+            assert_eq!(
+                update.change,
+                Change::Bridge(bridge(step, msg::BridgeMode::Armed, None))
+            );
+            assert_eq!(update.run, "r");
+        }
+        let held = bridge(3, msg::BridgeMode::Held, Some("contact force above 50 N"));
+        store.ingest(&key, &bridge_json(held.clone()));
+        let run = &store.runs()["r"];
+        let steps: Vec<u32> = run.bridge.iter().map(|b| b.step).collect();
+        assert_eq!(steps, [2, 3]);
+        assert_eq!(run.bridge_latest.as_ref(), Some(&held));
+        assert_eq!(store.counters().accepted["bridge"], 4);
+        assert_eq!(store.seq(), 4);
+        let json = serde_json::to_value(run).expect("serializes");
+        assert_eq!(json["bridge"].as_array().map(Vec::len), Some(2));
+        assert_eq!(json["bridge_latest"]["mode"], "held");
+        assert_eq!(json["bridge_latest"]["reason"], "contact force above 50 N");
+    }
+
+    #[test]
+    fn bridge_messages_belong_under_the_bridge_key_only() {
+        let mut store = Store::new(Limits::default());
+        let state = bridge_json(bridge(0, msg::BridgeMode::Armed, None));
+        // A bridge state under the learner's key, a learner's statistics under the bridge's.
+        assert!(
+            store
+                .ingest(&keys::telemetry_learner("r"), &state)
+                .is_none()
+        );
+        let learner = msg::encode_json(&Telemetry::Learner(LearnerTelemetry {
+            updates: 0,
+            updates_per_s: 0.0,
+            env_steps: 0,
+            replay_len: 0,
+            samples_per_insert: 0.0,
+            target_samples_per_insert: 32.0,
+            critic_loss: None,
+            actor_loss: None,
+            alpha: None,
+            entropy: None,
+            q_mean: None,
+            weights_version: 0,
+            actors: Vec::new(),
+            dropped: BTreeMap::new(),
+            wall_time_s: 1.0,
+        }))
+        .expect("finite");
+        assert!(
+            store
+                .ingest(&keys::telemetry_bridge("r"), &learner)
+                .is_none()
+        );
+        assert!(store.ingest("lac/r/telemetry/bridge/0", &state).is_none());
+        // A bridge state without its depth.
+        let mut partial: serde_json::Value = serde_json::from_slice(&state).expect("json");
+        partial
+            .as_object_mut()
+            .expect("an object")
+            .remove("depth_m");
+        let partial = serde_json::to_vec(&partial).expect("json");
+        assert!(
+            store
+                .ingest(&keys::telemetry_bridge("r"), &partial)
+                .is_none()
+        );
+        let dropped = &store.counters().dropped;
+        assert_eq!(dropped["key_mismatch"], 2);
+        assert_eq!(dropped["unknown_key"], 1);
+        assert_eq!(dropped["malformed"], 1);
+        assert!(store.counters().accepted.is_empty());
         assert!(store.runs().is_empty());
     }
 
