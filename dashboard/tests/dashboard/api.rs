@@ -1,16 +1,18 @@
-//! The JSON API against real Zenoh: published telemetry comes back as the same numbers, bad
-//! messages are counted and dropped, and ten event streams at once get every update without
-//! slowing the publisher.
+//! The JSON API against real Zenoh: published telemetry comes back as the same numbers (the
+//! robot bridge's states too, in the series and the event stream), bad messages are counted
+//! and dropped, and ten event streams at once get every update without slowing the publisher.
 
 use std::sync::{Arc, Barrier};
 use std::time::{Duration, Instant};
 
 use lac_transport::zenoh::Wait as _;
 use lac_wire::keys;
-use lac_wire::msg;
+use lac_wire::msg::{self, BridgeMode, BridgeTelemetry, Outcome, Telemetry};
 use serde_json::{Value, json};
 
-use crate::common::{Net, episode, eval, forces, heartbeat, learner, until_stats};
+use crate::common::{
+    Net, bridge, episode, eval, forces, heartbeat, learner, until_stats, without_field,
+};
 use crate::http::{self, EventStream};
 
 const RUN: &str = "api";
@@ -144,6 +146,92 @@ fn the_api_returns_what_was_published_and_counts_bad_telemetry() {
     assert!(
         uplot.text().contains("uPlot"),
         "the vendored library is served"
+    );
+    dashboard.shutdown();
+}
+
+#[test]
+fn the_api_serves_the_bridge_series_and_drops_bridge_messages_that_do_not_belong() {
+    const BRIDGE_RUN: &str = "api-bridge";
+    let net = Net::new();
+    let dashboard = net.dashboard(any_port(), &[BRIDGE_RUN], BRIDGE_RUN);
+    let addr = dashboard.local_addr();
+    let mut stream = EventStream::open(addr);
+
+    let key = keys::telemetry_bridge(BRIDGE_RUN);
+    let held = BridgeTelemetry {
+        mode: BridgeMode::Held,
+        reason: Some("contact force: |F_env| 61.2 N > 50 N".to_owned()),
+        outcome: Some(Outcome::ForceLimit),
+        policy_version: 42,
+        period_jitter_us_p99: 57.25,
+        ..bridge(4)
+    };
+    for step in 1..=3 {
+        net.put(&key, &bridge(step).into());
+    }
+    net.put(&key, &held.into());
+    // Under the learner's key, under a key below the bridge's, and without its depth.
+    net.put(&keys::telemetry_learner(BRIDGE_RUN), &bridge(5).into());
+    net.put(&format!("{key}/0"), &bridge(6).into());
+    net.put_raw(&key, without_field(&Telemetry::from(bridge(7)), "depth_m"));
+
+    let stats = until_stats(addr, Duration::from_secs(10), "every bridge message", |s| {
+        s["accepted"]["bridge"] == 4 && s["dropped_total"] == 3
+    });
+    assert_eq!(
+        stats["dropped"],
+        json!({"key_mismatch": 1, "malformed": 1, "unknown_key": 1}),
+        "{stats:#}"
+    );
+
+    let series = http::get_json(addr, &format!("/api/series?run={BRIDGE_RUN}"));
+    let run = &series["runs"][BRIDGE_RUN];
+    let steps: Vec<u64> = run["bridge"]
+        .as_array()
+        .expect("the bridge series")
+        .iter()
+        .map(|b| b["step"].as_u64().expect("step"))
+        .collect();
+    assert_eq!(steps, [1, 2, 3, 4]);
+    assert_eq!(run["bridge"][0]["mode"], "armed");
+    assert_eq!(run["bridge"][0]["reason"], Value::Null);
+    assert_eq!(run["bridge"][2]["f_env_n"], json!([9.0, 0.0, -12.0]));
+    assert_eq!(run["bridge"][2]["depth_m"], 0.003);
+    let latest = &run["bridge_latest"];
+    assert_eq!(latest, &run["bridge"][3]);
+    assert_eq!(latest["mode"], "held");
+    assert_eq!(latest["reason"], "contact force: |F_env| 61.2 N > 50 N");
+    assert_eq!(latest["outcome"], "force_limit");
+    assert_eq!(latest["policy_version"], 42);
+    assert_eq!(latest["period_jitter_us_p99"], 57.25);
+    assert_eq!(
+        run["learner"],
+        json!([]),
+        "a bridge state is no learner statistic"
+    );
+
+    let runs = http::get_json(addr, "/api/runs");
+    assert_eq!(runs[0]["name"], BRIDGE_RUN);
+    assert_eq!(runs[0]["bridge"], 4);
+
+    // Browsers get each state as a `bridge` update, the held one last.
+    let mut pushed = Vec::new();
+    while pushed.len() < 4 {
+        let event = stream.next().expect("an update within the read timeout");
+        let v: Value = serde_json::from_str(&event.data).unwrap_or(Value::Null);
+        if event.name == "update" && v["kind"] == "bridge" {
+            assert_eq!(v["run"], BRIDGE_RUN);
+            pushed.push(v["data"].clone());
+        }
+    }
+    assert_eq!(pushed[3], *latest);
+    assert_eq!(
+        pushed
+            .iter()
+            .map(|b| b["step"].as_u64().unwrap_or(0))
+            .collect::<Vec<_>>(),
+        steps
     );
     dashboard.shutdown();
 }

@@ -9,8 +9,8 @@ use lac_transport::zenoh::Wait as _;
 use lac_transport::{TransportConfig, zenoh::Session};
 use lac_wire::keys;
 use lac_wire::msg::{
-    self, ActorLag, EpisodeTelemetry, EvalTelemetry, ForceSample, ForceTelemetry, Heartbeat,
-    LearnerTelemetry, Outcome, Telemetry,
+    self, ActorLag, BridgeMode, BridgeTelemetry, EpisodeTelemetry, EvalTelemetry, ForceSample,
+    ForceTelemetry, Heartbeat, LearnerTelemetry, Outcome, Telemetry,
 };
 use serde_json::Value;
 
@@ -208,4 +208,38 @@ pub fn forces(actor: u32, step: u32, n: usize) -> Telemetry {
         decimation: 5,
         samples,
     })
+}
+
+/// The robot bridge armed at `step` of its episode 1 with policy 41: |F_env| `5 * step` N,
+/// depth `step` mm, period jitter p99 41.5 µs.
+pub fn bridge(step: u32) -> BridgeTelemetry {
+    let k = f64::from(step);
+    BridgeTelemetry {
+        mode: BridgeMode::Armed,
+        dry_run: false,
+        reason: None,
+        episode: 1,
+        step,
+        outcome: None,
+        policy_version: 41,
+        rejected_weights: 0,
+        swaps: 1,
+        f_env_n: [3.0 * k, 0.0, -4.0 * k],
+        depth_m: 0.001 * k,
+        max_force_n: 5.0 * k,
+        cycles: 25 * u64::from(step),
+        period_jitter_us_p99: 41.5,
+        wall_time_s: msg::unix_time_s(),
+    }
+}
+
+/// The JSON of `t` without its field `field`: a message every decoder refuses as `malformed`.
+pub fn without_field(t: &Telemetry, field: &str) -> Vec<u8> {
+    let mut value: Value =
+        serde_json::from_slice(&msg::encode_json(t).expect("finite")).expect("JSON");
+    let removed = value
+        .as_object_mut()
+        .and_then(|fields| fields.remove(field));
+    assert!(removed.is_some(), "no field {field} to remove");
+    serde_json::to_vec(&value).expect("JSON")
 }
