@@ -37,7 +37,7 @@ function setField(name, value) {
 
 function emptyRun() {
   return { episodes: {}, learner: [], eval: [], forces: [], events: [], fleet: {},
-    learner_alive: null, group: null };
+    learner_alive: null, bridge: [], bridge_latest: null, group: null };
 }
 
 function capped(list) {
@@ -76,6 +76,7 @@ function apply(update) {
       f.env_steps = Math.max(f.env_steps, d.env_steps);
       break;
     }
+    case "bridge": run.bridge.push(d); capped(run.bridge); run.bridge_latest = d; break;
     case "presence":
       if (d.actor === null) run.learner_alive = d.alive;
       else fleetEntry(run, d.actor).alive = d.alive;
@@ -147,19 +148,22 @@ async function pollStats() {
 
 // ---- charts -----------------------------------------------------------------------------------
 
-// A uPlot chart rebuilt when its series change and fed with setData otherwise.
+// A uPlot chart rebuilt when its series change and fed with setData otherwise. Options: `time`
+// (x is seconds since the Unix epoch, shown as clock time), `y2Label` (a second y axis on the
+// right, for the series marked `right`).
 class Chart {
-  constructor(id, title, xLabel, yLabel) {
+  constructor(id, title, xLabel, yLabel, { time = false, y2Label = null } = {}) {
     this.el = document.getElementById(id);
     this.title = title; this.xLabel = xLabel; this.yLabel = yLabel;
+    this.time = time; this.y2Label = y2Label;
     this.plot = null; this.key = "";
     this.el.dataset.points = "0";
     this.el.dataset.series = "";
   }
 
-  // series: [{label, color, points?, dash?, band?}], data: [xs, ys...]; bands: [[hi, lo, fill]]
+  // series: [{label, color, points?, dash?, right?}], data: [xs, ys...]; bands: [[hi, lo, fill]]
   set(series, data, bands = []) {
-    const key = JSON.stringify([series.map((s) => [s.label, s.color, !!s.points]), bands]);
+    const key = JSON.stringify([series.map((s) => [s.label, s.color, !!s.points, !!s.right]), bands]);
     if (key !== this.key || !this.plot) {
       if (this.plot) this.plot.destroy();
       this.el.textContent = "";
@@ -168,10 +172,11 @@ class Chart {
         title: this.title,
         width: Math.max(360, this.el.clientWidth || 420),
         height: 220,
-        scales: { x: { time: false } },
-        axes: [{ label: this.xLabel }, { label: this.yLabel, size: 60 }],
+        scales: { x: { time: this.time } },
+        axes: [{ label: this.xLabel }, { label: this.yLabel, size: 60 }].concat(this.y2Label
+          ? [{ label: this.y2Label, scale: "y2", side: 1, size: 60, grid: { show: false } }] : []),
         series: [{ label: this.xLabel }].concat(series.map((s) => ({
-          label: s.label, stroke: s.color, width: 1.5, spanGaps: true,
+          label: s.label, stroke: s.color, width: 1.5, spanGaps: true, scale: s.right ? "y2" : "y",
           paths: s.points ? () => null : undefined,
           dash: s.dash, points: { show: !!s.points, size: 4, fill: s.color },
         }))),
@@ -226,6 +231,8 @@ const charts = {
   depth: new Chart("chart-depth", "Insertion depth", "time in episode (s)", "depth (mm)"),
   k: new Chart("chart-k", "Outer stiffness K", "time in episode (s)", "K (N/m)"),
   b: new Chart("chart-b", "Outer damping B", "time in episode (s)", "B (N·s/m)"),
+  bridge: new Chart("chart-bridge", "Robot bridge: contact force and depth", "time",
+    "|F_env| (N)", { time: true, y2Label: "depth (mm)" }),
 };
 
 function color(i) { return COLORS[i % COLORS.length]; }
@@ -401,6 +408,47 @@ function renderForces(run) {
   setField("forces.b_z", last.damping_ns_per_m[2]);
 }
 
+// The robot bridge's latest state and its |F_env| and depth over time; the trip reason stands
+// out while the supervisor holds or stops.
+function renderBridge(run) {
+  const last = run.bridge_latest;
+  document.getElementById("bridge-details").hidden = !last;
+  const mode = document.getElementById("bridge-mode");
+  if (!last) {
+    setField("bridge.status", "no robot bridge running");
+    mode.dataset.mode = "";
+    charts.bridge.set([{ label: "–", color: "#000" }], [[], []]);
+    return;
+  }
+  const B = run.bridge.slice().sort((a, b) => a.wall_time_s - b.wall_time_s);
+  charts.bridge.set([{ label: "|F_env| (N)", color: color(1) },
+    { label: "depth (mm)", color: color(2), right: true }],
+  [B.map((s) => s.wall_time_s), B.map((s) => Math.hypot(...s.f_env_n)),
+    B.map((s) => 1000 * s.depth_m)]);
+  const age = Math.max(0, Date.now() / 1000 - last.wall_time_s);
+  setField("bridge.status", `last report ${fmt(age)} s ago`);
+  mode.dataset.mode = last.mode;
+  const tripped = last.mode === "held" || last.mode === "stopped";
+  const reason = document.getElementById("bridge-reason");
+  reason.hidden = !last.reason;
+  reason.dataset.alert = String(tripped && !!last.reason);
+  setField("bridge.reason_label", tripped ? `${last.mode}:` : "last reason:");
+  setField("bridge.reason", last.reason);
+  setField("bridge.mode", last.mode);
+  setField("bridge.dry_run", last.dry_run ? "yes (commanding nothing)" : "no");
+  setField("bridge.episode", last.episode);
+  setField("bridge.step", last.step);
+  setField("bridge.outcome", last.outcome === null ? "in progress" : last.outcome);
+  setField("bridge.policy_version", last.policy_version);
+  setField("bridge.swaps", last.swaps);
+  setField("bridge.rejected_weights", last.rejected_weights);
+  setField("bridge.depth_mm", `${fmt(1000 * last.depth_m)} mm`);
+  setField("bridge.f_env_norm", `${fmt(Math.hypot(...last.f_env_n))} N`);
+  setField("bridge.max_force", `${fmt(last.max_force_n)} N`);
+  setField("bridge.jitter_p99", `${fmt(last.period_jitter_us_p99)} µs`);
+  setField("bridge.cycles", last.cycles);
+}
+
 function renderEvents(run) {
   const list = document.getElementById("events");
   const html = run.events.slice(-100).reverse().map((e) =>
@@ -426,6 +474,7 @@ function render() {
   renderLearner(run);
   renderFleet(run);
   renderForces(run);
+  renderBridge(run);
   renderEvents(run);
   document.body.dataset.seq = String(state.seq);
   document.body.dataset.run = selected || "";

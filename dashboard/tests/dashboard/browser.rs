@@ -1,15 +1,17 @@
 //! The page in a real headless Chromium against a telemetry replayer: history first, then live
-//! points, the numbers shown equal to those published, a reload without duplicates, and a
-//! reconnection after the server restarts. Saves a screenshot as the test's artifact.
+//! points, the numbers shown equal to those published (the robot bridge's panel and its trip
+//! reason among them), a reload without duplicates, and a reconnection after the server
+//! restarts. Saves a screenshot as the test's artifact.
 
 use std::net::SocketAddr;
 use std::path::Path;
 use std::time::Duration;
 
 use lac_wire::keys;
+use lac_wire::msg::{BridgeMode, BridgeTelemetry, Outcome, Telemetry};
 use serde_json::{Value, json};
 
-use crate::common::{Net, episode, eval, forces, heartbeat, learner};
+use crate::common::{Net, bridge, episode, eval, forces, heartbeat, learner, without_field};
 use crate::http;
 use crate::webdriver::Browser;
 
@@ -35,6 +37,28 @@ fn expect_fields(browser: &Browser, fields: &[(&str, &str)]) {
 fn expect_points(browser: &Browser, charts: &[(&str, usize)]) {
     for (chart, n) in charts {
         browser.wait_for(&points(chart), &json!(n.to_string()), WAIT);
+    }
+}
+
+/// Polls `script` (an expression) until it is `expected`.
+fn expect_js(browser: &Browser, script: &str, expected: Value) {
+    browser.wait_for(&format!("return {script}"), &expected, WAIT);
+}
+
+/// A held bridge: a contact force trip at step 4, after a second policy swapped in.
+const TRIP: &str = "contact force: |F_env| 61.2 N > 50 N";
+
+fn held_bridge() -> BridgeTelemetry {
+    BridgeTelemetry {
+        mode: BridgeMode::Held,
+        reason: Some(TRIP.to_owned()),
+        outcome: Some(Outcome::ForceLimit),
+        policy_version: 42,
+        swaps: 2,
+        rejected_weights: 1,
+        max_force_n: 61.2,
+        period_jitter_us_p99: 57.25,
+        ..bridge(4)
     }
 }
 
@@ -78,8 +102,11 @@ fn chromium_shows_the_telemetry_live_after_a_reload_and_after_a_server_restart()
     for i in 0..3 {
         net.put(&keys::telemetry_episode(SEED_2, 0), &episode(0, i));
     }
-    // The probe heartbeat, 3 tokens, and 12 + 4 + 2 + 3 + 1 + 3 messages.
-    until_seq(dashboard.local_addr(), 1 + 3 + 25);
+    for step in 1..=3 {
+        net.put(&keys::telemetry_bridge(RUN), &bridge(step).into());
+    }
+    // The probe heartbeat, 3 tokens, and 12 + 4 + 2 + 3 + 1 + 3 + 3 messages.
+    until_seq(dashboard.local_addr(), 1 + 3 + 28);
 
     browser.goto(&dashboard.url());
     browser.wait_for(
@@ -103,6 +130,7 @@ fn chromium_shows_the_telemetry_live_after_a_reload_and_after_a_server_restart()
             ("depth", 15),
             ("k", 15),
             ("b", 15),
+            ("bridge", 3),
         ],
     );
     expect_fields(
@@ -131,7 +159,35 @@ fn chromium_shows_the_telemetry_live_after_a_reload_and_after_a_server_restart()
             ("forces.depth_mm", "2"),
             ("forces.k_z", "252"),
             ("forces.b_z", "31.5"),
+            ("bridge.mode", "armed"),
+            ("bridge.dry_run", "no"),
+            ("bridge.episode", "1"),
+            ("bridge.step", "3"),
+            ("bridge.outcome", "in progress"),
+            ("bridge.policy_version", "41"),
+            ("bridge.swaps", "1"),
+            ("bridge.rejected_weights", "0"),
+            ("bridge.depth_mm", "3 mm"),
+            ("bridge.f_env_norm", "15 N"),
+            ("bridge.max_force", "15 N"),
+            ("bridge.jitter_p99", "41.5 µs"),
+            ("bridge.cycles", "75"),
         ],
+    );
+    expect_js(
+        &browser,
+        "document.getElementById('bridge-details').hidden",
+        json!(false),
+    );
+    expect_js(
+        &browser,
+        "document.getElementById('bridge-reason').hidden",
+        json!(true),
+    );
+    expect_js(
+        &browser,
+        "document.getElementById('chart-bridge').dataset.series",
+        json!("|F_env| (N)|depth (mm)"),
     );
     // Two seeds of one config: the comparison chart, mean ± std over them.
     browser.wait_for(
@@ -183,16 +239,43 @@ fn chromium_shows_the_telemetry_live_after_a_reload_and_after_a_server_restart()
     }
     net.put_raw(&keys::telemetry_learner(RUN), b"not json".to_vec());
     net.put(&keys::telemetry_learner(RUN), &learner(5));
-    until_seq(dashboard.local_addr(), seq + 5);
-    expect_points(&browser, &[("return", 16), ("updates", 5)]);
+    // A bridge state without its mode, then the bridge holding on a contact force trip.
+    net.put_raw(
+        &keys::telemetry_bridge(RUN),
+        without_field(&Telemetry::from(held_bridge()), "mode"),
+    );
+    net.put(&keys::telemetry_bridge(RUN), &held_bridge().into());
+    until_seq(dashboard.local_addr(), seq + 6);
+    expect_points(&browser, &[("return", 16), ("updates", 5), ("bridge", 4)]);
     expect_fields(
         &browser,
         &[
             ("episode.count", "16"),
             ("learner.updates_per_s", "65.5"),
-            ("stats.dropped_total", "1"),
-            ("stats.dropped", "(malformed 1)"),
+            ("stats.dropped_total", "2"),
+            ("stats.dropped", "(malformed 2)"),
+            ("bridge.mode", "held"),
+            ("bridge.reason_label", "held:"),
+            ("bridge.reason", TRIP),
+            ("bridge.step", "4"),
+            ("bridge.outcome", "force_limit"),
+            ("bridge.policy_version", "42"),
+            ("bridge.swaps", "2"),
+            ("bridge.rejected_weights", "1"),
+            ("bridge.depth_mm", "4 mm"),
+            ("bridge.f_env_norm", "20 N"),
+            ("bridge.max_force", "61.2 N"),
+            ("bridge.jitter_p99", "57.25 µs"),
         ],
+    );
+    // The trip stands out: the mode and the reason in the alert style.
+    expect_js(
+        &browser,
+        "[document.getElementById('bridge-mode').dataset.mode, \
+         document.getElementById('bridge-reason').hidden, \
+         document.getElementById('bridge-reason').dataset.alert, \
+         getComputedStyle(document.getElementById('bridge-reason')).backgroundColor]",
+        json!(["held", false, "true", "rgb(170, 51, 51)"]),
     );
     let png = browser.screenshot();
     assert!(png.starts_with(b"\x89PNG"), "a PNG screenshot");
@@ -210,8 +293,18 @@ fn chromium_shows_the_telemetry_live_after_a_reload_and_after_a_server_restart()
         &json!("live"),
         WAIT,
     );
-    expect_points(&browser, &[("return", 16), ("updates", 5), ("fenv", 15)]);
-    expect_fields(&browser, &[("episode.count", "16")]);
+    expect_points(
+        &browser,
+        &[("return", 16), ("updates", 5), ("fenv", 15), ("bridge", 4)],
+    );
+    expect_fields(
+        &browser,
+        &[
+            ("episode.count", "16"),
+            ("bridge.mode", "held"),
+            ("bridge.reason", TRIP),
+        ],
+    );
     net.put(&keys::telemetry_episode(RUN, 0), &episode(0, 8));
     expect_points(&browser, &[("return", 17)]);
 
@@ -232,7 +325,13 @@ fn chromium_shows_the_telemetry_live_after_a_reload_and_after_a_server_restart()
         &json!("live"),
         WAIT,
     );
-    expect_points(&browser, &[("return", 3), ("updates", 0)]);
+    expect_points(&browser, &[("return", 3), ("updates", 0), ("bridge", 0)]);
+    expect_fields(&browser, &[("bridge.status", "no robot bridge running")]);
+    expect_js(
+        &browser,
+        "document.getElementById('bridge-details').hidden",
+        json!(true),
+    );
     browser.wait_for(
         "return document.getElementById('chart-compare').hidden",
         &json!(true),
