@@ -413,6 +413,7 @@ fn the_docs_show_the_golden_text_and_every_json_example_is_exact() {
     assert_eq!(
         types,
         [
+            "bridge",
             "episode",
             "eval",
             "forces",
