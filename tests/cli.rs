@@ -482,6 +482,7 @@ impl Running {
             .args(args)
             .current_dir(workspace_root())
             .env_remove("RUST_LOG")
+            .stdin(Stdio::piped())
             .stdout(Stdio::piped())
             .stderr(Stdio::null())
             .spawn()
@@ -503,6 +504,14 @@ impl Running {
         self.lines
             .recv_timeout(Duration::from_secs(60))
             .expect("a line on stdout within a minute")
+    }
+
+    /// Writes `line` and a newline to the process's stdin.
+    fn type_line(&mut self, line: &str) {
+        use std::io::Write as _;
+        let stdin = self.child.stdin.as_mut().expect("piped stdin");
+        writeln!(stdin, "{line}").expect("stdin takes the line");
+        stdin.flush().expect("stdin flushes");
     }
 
     /// Waits up to a minute for the process to exit by itself; its exit code.
@@ -876,4 +885,78 @@ fn bench_bridge_prints_the_period_jitter_with_and_without_swaps() {
         assert_eq!(report["rejected"][kind], 1, "{report}");
     }
     assert_eq!(report["successes_swap"], 1, "{report}");
+}
+
+/// Polls arm `offset`'s dashboard (port `base + offset`) with `command` until the reply is
+/// `want`, within 30 s.
+fn dashboard_until(base: u16, offset: u16, command: &str, want: &str) {
+    let deadline = Instant::now() + Duration::from_secs(30);
+    loop {
+        let reply = TcpStream::connect((Ipv4Addr::LOCALHOST, base + offset))
+            .ok()
+            .and_then(|s| {
+                s.set_read_timeout(Some(Duration::from_secs(2))).ok()?;
+                let mut writer = s.try_clone().ok()?;
+                let mut reader = BufReader::new(s);
+                let mut line = String::new();
+                reader.read_line(&mut line).ok()?;
+                std::io::Write::write_all(&mut writer, format!("{command}\n").as_bytes()).ok()?;
+                line.clear();
+                reader.read_line(&mut line).ok()?;
+                Some(line.trim_end().to_owned())
+            });
+        if reply.as_deref() == Some(want) {
+            return;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "`{command}` never answered {want:?} (last {reply:?})"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+#[test]
+fn bridge_stops_when_the_controllers_go_and_waits_disarmed_after_they_return() {
+    let scratch = Scratch::new("bridge-fault");
+    let checkpoint = scratch.0.join("learner.safetensors");
+    fresh_checkpoint(&checkpoint);
+    let (sim, base, clients) = ur_sim_on_free_ports(&[]);
+    drop(clients);
+    let base_s = base.to_string();
+    let mut bridge = Running::start(&[
+        "bridge",
+        "--port-base",
+        &base_s,
+        "--arm",
+        "--power-up",
+        "--episodes",
+        "2",
+        "--checkpoint",
+        checkpoint.to_str().expect("utf-8 path"),
+    ]);
+    // Mid-episode (the servo program playing), both controllers go.
+    dashboard_until(base, 2, "running", "Program running: true");
+    assert_eq!(sim.terminate(), Some(0));
+    let first: serde_json::Value = serde_json::from_str(&bridge.line()).expect("JSON");
+    assert_eq!(first["episode"], 1, "{first}");
+    assert!(
+        first["error"].as_str().is_some_and(|e| e.contains("arm")),
+        "{first}"
+    );
+    // They come back on the same ports: the bridge reconnects and powers them up, but runs
+    // nothing until told to arm.
+    let sim = Running::start(&["ur-sim", "--port-base", &base_s]);
+    dashboard_until(base, 2, "robotmode", "Robotmode: RUNNING");
+    dashboard_until(base, 5, "robotmode", "Robotmode: RUNNING");
+    for offset in [2, 5] {
+        dashboard_until(base, offset, "running", "Program running: false");
+    }
+    bridge.type_line("arm");
+    let second: serde_json::Value = serde_json::from_str(&bridge.line()).expect("JSON");
+    assert_eq!(second["episode"], 2, "{second}");
+    assert_eq!(second["success"], true, "{second}");
+    // One of the two episodes failed: the exit code says so.
+    assert_eq!(bridge.wait(), Some(1));
+    assert_eq!(sim.terminate(), Some(0));
 }

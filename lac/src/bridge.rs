@@ -8,6 +8,10 @@
 //! telemetry thread turns the cycles the control loop hands it (a bounded channel it never
 //! waits on) into `lac/<run>/telemetry/bridge` messages ten times a second.
 //!
+//! Scheduling: the control loop's thread asks for `SCHED_FIFO` (granted to root or with
+//! `CAP_SYS_NICE`; otherwise it says so and runs at normal priority), the checker runs
+//! `SCHED_IDLE` ([`crate::priority`]).
+//!
 //! Arming: `--arm` arms the first episode; every later episode, and any after a fault (a
 //! controller gone, a trip), waits for `arm` on stdin, after reconnecting if it must. `quit`
 //! or end of input exits.
@@ -223,6 +227,12 @@ pub fn run(args: &BridgeArgs, config: Option<&Path>) -> Result<ExitCode> {
         }
     );
 
+    // The other threads run already: only the control loop's is real-time.
+    if let Err(e) = crate::priority::realtime(80) {
+        eprintln!(
+            "lac bridge: the control loop runs at normal priority ({e}); run as root or with CAP_SYS_NICE for real-time scheduling"
+        );
+    }
     let mut stdin = std::io::stdin().lock().lines();
     let mut links: Option<[Link; 2]> = None;
     let mut armed_by_flag = args.arm || args.dry_run;
@@ -354,6 +364,9 @@ fn spawn_checker(
     Ok(std::thread::Builder::new()
         .name("bridge-weights".into())
         .spawn(move || {
+            if let Err(e) = crate::priority::background() {
+                tracing::warn!("the weights checker keeps its priority: {e}");
+            }
             while !stop.load(Ordering::SeqCst) {
                 swapper.flush();
                 let Some(message) = inbox.recv_timeout(Duration::from_millis(100)) else {
