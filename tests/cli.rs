@@ -702,6 +702,7 @@ fn bridge_runs_an_episode_on_ur_sim_and_prints_its_report() {
     let checkpoint = scratch.0.join("learner.safetensors");
     fresh_checkpoint(&checkpoint);
     let base_s = base.to_string();
+    let recordings = scratch.0.join("recordings");
     let bridge = Running::start(&[
         "bridge",
         "--port-base",
@@ -710,6 +711,8 @@ fn bridge_runs_an_episode_on_ur_sim_and_prints_its_report() {
         "--power-up",
         "--checkpoint",
         checkpoint.to_str().expect("utf-8 path"),
+        "--record",
+        recordings.to_str().expect("utf-8 path"),
     ]);
     let report: serde_json::Value =
         serde_json::from_str(&bridge.line()).expect("one JSON line per episode");
@@ -729,6 +732,15 @@ fn bridge_runs_an_episode_on_ur_sim_and_prints_its_report() {
     );
     assert_eq!(bridge.wait(), Some(0));
     assert_eq!(sim.terminate(), Some(0));
+    // The episode is in MCAP, every message valid against its schema, a sample per cycle and
+    // a step per policy step.
+    let rec =
+        lac_record::read_file(&recordings.join("bridge-001.mcap")).expect("a valid recording");
+    assert_eq!(rec.meta.scenario, "bridge");
+    assert_eq!(rec.summary.low_level_samples as u64, cycles, "{report}");
+    assert_eq!(rec.summary.steps as u64, steps, "{report}");
+    assert_eq!(rec.summary.outcome, controller::task::Outcome::Success);
+    assert_eq!(rec.steps.len() as u64, steps);
 }
 
 #[test]

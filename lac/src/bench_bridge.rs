@@ -18,6 +18,7 @@ use std::time::Duration;
 use actor::env::{EnvParams, PegInHoleEnv, Scenario};
 use anyhow::{Context, Result};
 use controller::task::{Env, Outcome};
+use lac_record::EpisodeMeta;
 use lac_wire::msg::{Weights, decode_weights, encode_weights};
 use lac_wire::signing::{self, SigningKey};
 use learner::service::weights_message;
@@ -32,6 +33,7 @@ use robot_bridge::hotswap::{ActivePolicy, WeightsCheck, swap_channel};
 use robot_bridge::link::{Dashboard, Link};
 use robot_bridge::run::{CycleTiming, EpisodeReport, RunOptions, jitter_p99_us, run_episode};
 
+use crate::bridge_record::EpisodeRecorder;
 use crate::cli::BenchArgs;
 use crate::{config_file, print};
 
@@ -115,10 +117,13 @@ pub fn run(args: &BenchArgs, config: Option<&std::path::Path>) -> Result<ExitCod
     let env = EnvParams::from_config(&cfg, Scenario::NOMINAL);
     let spaces = PegInHoleEnv::new(env.clone()).spaces();
     let episodes = args.episodes.unwrap_or(3).max(1);
-    let running = match &args.checkpoint {
-        Some(file) => Policy::load(file)
-            .with_context(|| format!("cannot load the checkpoint {}", file.display()))?,
-        None => fresh(&cfg, spaces, 1, None)?,
+    let (running, policy_name) = match &args.checkpoint {
+        Some(file) => (
+            Policy::load(file)
+                .with_context(|| format!("cannot load the checkpoint {}", file.display()))?,
+            file.display().to_string(),
+        ),
+        None => (fresh(&cfg, spaces, 1, None)?, "a fresh policy".to_owned()),
     };
     let nominal = ControlParams::from_env(&env, &env.target_center, 0.0, 0.05, false);
     let realtime = match crate::priority::realtime(80) {
@@ -296,11 +301,47 @@ pub fn run(args: &BenchArgs, config: Option<&std::path::Path>) -> Result<ExitCod
         let mut rng = rand::rngs::StdRng::seed_from_u64(args.seed.unwrap_or(7));
         let mut results = Vec::new();
         let (_idle, mut active) = swap_channel(running.clone(), 1);
+        let (records, recorder) = match &args.record {
+            Some(dir) => {
+                let mut recorder = EpisodeRecorder::new(
+                    dir,
+                    EpisodeMeta {
+                        config_toml: crate::eval::config_text(&path, &cfg)?,
+                        seed: 0,
+                        scenario: crate::replay::BRIDGE_SCENARIO.to_owned(),
+                        policy: policy_name.clone(),
+                        policy_version: "v1".to_owned(),
+                        git_commit: env!("LAC_GIT_COMMIT").to_owned(),
+                        software: concat!("lac ", env!("CARGO_PKG_VERSION")).to_owned(),
+                    },
+                    crate::eval::scene(&env),
+                    params.clone(),
+                )?;
+                let (tx, rx) = std::sync::mpsc::sync_channel::<CycleRecord>(1 << 16);
+                let thread = std::thread::spawn(move || -> Result<Vec<std::path::PathBuf>> {
+                    for r in rx {
+                        recorder.record(&r)?;
+                    }
+                    recorder.finish()?;
+                    Ok(recorder.written().to_vec())
+                });
+                (Some(tx), Some(thread))
+            }
+            None => (None, None),
+        };
+        let dropped = AtomicU64::new(0);
         for t in 0..trials {
             let angle = std::f64::consts::TAU * rng.random::<f64>();
             let size = lo + (hi - lo) * rng.random::<f64>();
             let error = Vector3::new(size * angle.cos(), size * angle.sin(), 0.0);
-            let mut keep = |_: &CycleRecord, _: &CycleTiming| true;
+            let mut keep = |r: &CycleRecord, _: &CycleTiming| {
+                if let Some(tx) = &records
+                    && tx.try_send(*r).is_err()
+                {
+                    dropped.fetch_add(1, Ordering::Relaxed);
+                }
+                true
+            };
             let r = episode(
                 &env,
                 &params,
@@ -320,7 +361,10 @@ pub fn run(args: &BenchArgs, config: Option<&std::path::Path>) -> Result<ExitCod
             results.push((size, r));
         }
         let stats = |xs: Vec<f64>| {
-            let n = xs.len().max(1) as f64;
+            if xs.is_empty() {
+                return (0.0, 0.0);
+            }
+            let n = xs.len() as f64;
             let mean = xs.iter().sum::<f64>() / n;
             let std = (xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n).sqrt();
             (mean, std)
@@ -332,7 +376,16 @@ pub fn run(args: &BenchArgs, config: Option<&std::path::Path>) -> Result<ExitCod
             .collect();
         let (force_mean, force_std) = stats(results.iter().map(|(_, r)| r.max_force).collect());
         let (steps_mean, steps_std) = stats(succeeded.iter().map(|r| r.steps as f64).collect());
+        drop(records);
+        let recorded = match recorder {
+            Some(thread) => thread
+                .join()
+                .map_err(|_| anyhow::anyhow!("the recording thread panicked"))??,
+            None => Vec::new(),
+        };
         out["trials"] = serde_json::json!({
+            "recorded": recorded.iter().map(|p| p.display().to_string()).collect::<Vec<_>>(),
+            "records_dropped": dropped.load(Ordering::Relaxed),
             "trials": trials,
             "hole_error_mm": [lo * 1e3, hi * 1e3],
             "successes": succeeded.len(),

@@ -28,6 +28,7 @@ use std::time::{Duration, Instant};
 use actor::env::{EnvParams, PegInHoleEnv, Scenario};
 use anyhow::{Context, Result, bail};
 use controller::task::{Env, Outcome};
+use lac_record::EpisodeMeta;
 use lac_transport::Role;
 use lac_transport::zenoh::Wait as _;
 use lac_wire::keys;
@@ -41,6 +42,7 @@ use robot_bridge::link::{ArmAddrs, Dashboard, Link};
 use robot_bridge::run::{CycleTiming, EpisodeReport, RunOptions, run_episode};
 use robot_bridge::safety::{Decision, Mode};
 
+use crate::bridge_record::EpisodeRecorder;
 use crate::cli::BridgeArgs;
 use crate::{config_file, print};
 
@@ -199,23 +201,39 @@ pub fn run(args: &BridgeArgs, config: Option<&Path>) -> Result<ExitCode> {
     let (records_tx, records_rx) =
         mpsc::sync_channel::<(CycleRecord, CycleTiming)>(TELEMETRY_BACKLOG);
     let episode_no = Arc::new(AtomicU64::new(0));
-    if let Some(session) = &session {
-        let publisher =
-            lac_transport::telemetry_publisher(session, &keys::telemetry_bridge(&run_name))?;
-        let shared = TelemetryShared {
-            counters: Arc::clone(&counters),
-            episode: Arc::clone(&episode_no),
-            dry_run: args.dry_run,
-            nominal_period: 0.002,
-        };
-        threads.push(
-            std::thread::Builder::new()
-                .name("bridge-telemetry".into())
-                .spawn(move || telemetry(records_rx, publisher, shared))?,
-        );
-    } else {
-        std::thread::spawn(move || for _ in records_rx {});
-    }
+    let publisher = match &session {
+        Some(session) => Some(lac_transport::telemetry_publisher(
+            session,
+            &keys::telemetry_bridge(&run_name),
+        )?),
+        None => None,
+    };
+    let recorder = match &args.record {
+        Some(dir) => Some(EpisodeRecorder::new(
+            dir,
+            EpisodeMeta {
+                config_toml: crate::eval::config_text(&path, &cfg)?,
+                seed: 0,
+                scenario: crate::replay::BRIDGE_SCENARIO.to_owned(),
+                policy: source.clone(),
+                policy_version: format!("v{version}"),
+                git_commit: env!("LAC_GIT_COMMIT").to_owned(),
+                software: concat!("lac ", env!("CARGO_PKG_VERSION")).to_owned(),
+            },
+            crate::eval::scene(&env),
+            params.clone(),
+        )?),
+        None => None,
+    };
+    let shared = TelemetryShared {
+        counters: Arc::clone(&counters),
+        episode: Arc::clone(&episode_no),
+        dry_run: args.dry_run,
+        nominal_period: 0.002,
+    };
+    let observer = std::thread::Builder::new()
+        .name("bridge-observer".into())
+        .spawn(move || observe_cycles(records_rx, publisher, recorder, shared))?;
     eprintln!(
         "lac bridge: {source}; arms {} and {}; {}",
         addrs[0].rtde,
@@ -299,6 +317,12 @@ pub fn run(args: &BridgeArgs, config: Option<&Path>) -> Result<ExitCode> {
     drop(records_tx);
     for t in threads {
         let _ = t.join();
+    }
+    let recorded = observer
+        .join()
+        .map_err(|_| anyhow::anyhow!("the observer thread panicked"))??;
+    for file in recorded {
+        eprintln!("lac bridge: recorded {}", file.display());
     }
     Ok(if failures == 0 {
         ExitCode::SUCCESS
@@ -386,7 +410,7 @@ fn spawn_checker(
         })?)
 }
 
-/// What the telemetry thread reads besides the records.
+/// What the observer thread reads besides the records.
 struct TelemetryShared {
     counters: Arc<Counters>,
     episode: Arc<AtomicU64>,
@@ -394,39 +418,43 @@ struct TelemetryShared {
     nominal_period: f64,
 }
 
-/// The telemetry thread: the latest record and the interval's periods, published every 100 ms
-/// and once more when the records stop.
-fn telemetry(
+/// The observer thread: every cycle to the recorder, if there is one; the latest record and
+/// the interval's periods to the telemetry publisher, if there is one, every 100 ms and once
+/// more when the records stop. Returns the recordings written.
+fn observe_cycles(
     records: Receiver<(CycleRecord, CycleTiming)>,
-    publisher: lac_transport::zenoh::pubsub::Publisher<'static>,
+    publisher: Option<lac_transport::zenoh::pubsub::Publisher<'static>>,
+    mut recorder: Option<EpisodeRecorder>,
     shared: TelemetryShared,
-) {
+) -> Result<Vec<std::path::PathBuf>> {
     let mut latest: Option<CycleRecord> = None;
     let mut jitter: Vec<f64> = Vec::with_capacity(256);
     let mut max_force: f64 = 0.0;
     let mut last_sent = Instant::now();
-    let mut episode_seen = 0;
     loop {
         let next = records.recv_timeout(Duration::from_millis(100));
         let closed = matches!(next, Err(mpsc::RecvTimeoutError::Disconnected));
         if let Ok((record, timing)) = next {
-            let episode = shared.episode.load(Ordering::Relaxed);
-            if episode != episode_seen {
-                episode_seen = episode;
+            if record.cycle == 0 {
                 max_force = 0.0;
             }
             max_force = max_force.max(record.f_env.force.norm());
             if let Some(p) = timing.period {
                 jitter.push(p);
             }
+            if let Some(r) = recorder.as_mut() {
+                r.record(&record)?;
+            }
             latest = Some(record);
         }
-        if (closed || last_sent.elapsed() >= Duration::from_millis(100))
+        if let Some(publisher) = &publisher
+            && (closed || last_sent.elapsed() >= Duration::from_millis(100))
             && let Some(r) = &latest
         {
             let p99 = robot_bridge::run::jitter_p99_us(&jitter, shared.nominal_period);
             jitter.clear();
-            let message = bridge_message(r, &shared, episode_seen, max_force, p99);
+            let episode = shared.episode.load(Ordering::Relaxed);
+            let message = bridge_message(r, &shared, episode, max_force, p99);
             match msg::encode_json(&Telemetry::Bridge(message)) {
                 Ok(bytes) => {
                     if let Err(e) = publisher.put(bytes).wait() {
@@ -438,7 +466,13 @@ fn telemetry(
             last_sent = Instant::now();
         }
         if closed {
-            return;
+            return match recorder.as_mut() {
+                Some(r) => {
+                    r.finish()?;
+                    Ok(r.written().to_vec())
+                }
+                None => Ok(Vec::new()),
+            };
         }
     }
 }

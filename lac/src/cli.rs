@@ -140,6 +140,9 @@ pub struct BridgeArgs {
     /// State older than this stops commanding, ms (the freshness limit).
     #[arg(long, value_name = "MS", default_value_t = 50.0)]
     pub max_state_age_ms: f64,
+    /// Record every episode to DIR/bridge-<episode>.mcap (the simulated episodes' format).
+    #[arg(long, value_name = "DIR")]
+    pub record: Option<PathBuf>,
     /// Zenoh settings.
     #[command(flatten)]
     pub zenoh: ZenohArgs,
@@ -243,6 +246,9 @@ pub struct BenchArgs {
     /// Seed of the trials' hole errors (bridge, default 7).
     #[arg(long)]
     pub seed: Option<u64>,
+    /// Record each trial to DIR/bridge-<trial>.mcap (bridge).
+    #[arg(long, value_name = "DIR")]
+    pub record: Option<PathBuf>,
 }
 
 /// The benchmark targets.

@@ -219,7 +219,7 @@ impl Record {
 /// The config at `path` as TOML text complete in itself: the file as it is, or with its
 /// `extends` chain laid out by `lac_wire::config::resolved_text`. Checked: the text parses to
 /// exactly `cfg`, so a replay rebuilds the very environment that ran.
-fn config_text(path: &Path, cfg: &Config) -> Result<String> {
+pub(crate) fn config_text(path: &Path, cfg: &Config) -> Result<String> {
     let raw =
         std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
     let text = if raw.lines().any(|l| l.trim_start().starts_with("extends")) {
@@ -238,7 +238,7 @@ fn config_text(path: &Path, cfg: &Config) -> Result<String> {
 }
 
 /// The scene Foxglove draws for episodes of `params`.
-fn scene(params: &EnvParams) -> DualArmScene {
+pub(crate) fn scene(params: &EnvParams) -> DualArmScene {
     let s = &params.scene;
     DualArmScene {
         chain: s.layout.chain(),

@@ -8,6 +8,7 @@ mod bench;
 mod bench_bridge;
 mod bench_transport;
 mod bridge;
+mod bridge_record;
 mod cli;
 mod config_file;
 mod dashboard;

@@ -14,6 +14,13 @@ use lac_record::Recording;
 use crate::cli::ReplayArgs;
 use crate::{eval, print};
 
+/// The scenario `lac bridge` records its episodes under.
+pub(crate) const BRIDGE_SCENARIO: &str = "bridge";
+
+/// Why a bridge recording is not re-simulated.
+const NOT_SIMULATED: &str = "a `lac bridge` recording of two arms, not of the simulation (the hole is where the arms \
+     found it, not where a seed put it)";
+
 /// The exit code of a replay that differs from its recording.
 const DIFFERS: u8 = 3;
 
@@ -22,14 +29,21 @@ pub fn run(args: &ReplayArgs) -> Result<ExitCode> {
     let file = &args.file;
     let rec = lac_record::read_file(file).with_context(|| format!("{}", file.display()))?;
     let bytes = std::fs::metadata(file).map_or(0, |m| m.len());
-    let difference = resimulate(&rec).with_context(|| {
-        format!(
-            "cannot re-simulate {} (seed {}, scenario {})",
-            file.display(),
-            rec.meta.seed,
-            rec.meta.scenario
-        )
-    })?;
+    // A bridge recording is of arms (real or emulated), not of the simulation: there is
+    // nothing to re-simulate it against.
+    let on_arms = rec.meta.scenario == BRIDGE_SCENARIO;
+    let difference = if on_arms {
+        None
+    } else {
+        resimulate(&rec).with_context(|| {
+            format!(
+                "cannot re-simulate {} (seed {}, scenario {})",
+                file.display(),
+                rec.meta.seed,
+                rec.meta.scenario
+            )
+        })?
+    };
     let s = &rec.summary;
     let outcome = lac_record::outcome_name(s.outcome);
     let duration = rec.time_range_s.1 - rec.time_range_s.0;
@@ -62,7 +76,11 @@ pub fn run(args: &ReplayArgs) -> Result<ExitCode> {
             "duration_s": duration,
             "messages": rec.messages,
             "channels": channels,
-            "replay": { "same": difference.is_none(), "difference": difference },
+            "replay": if on_arms {
+                serde_json::json!({ "simulated": false, "reason": NOT_SIMULATED })
+            } else {
+                serde_json::json!({ "simulated": true, "same": difference.is_none(), "difference": difference })
+            },
         });
         print(format_args!("{json}"))?;
     } else {
@@ -104,6 +122,7 @@ pub fn run(args: &ReplayArgs) -> Result<ExitCode> {
             ))?;
         }
         match &difference {
+            None if on_arms => print(format_args!("replay     not re-simulated: {NOT_SIMULATED}"))?,
             None => print(format_args!(
                 "replay     same: {} steps bitwise equal, {outcome}",
                 s.steps

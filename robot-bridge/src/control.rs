@@ -26,13 +26,14 @@ use crate::frames::{self, ur_base};
 use crate::hotswap::ActivePolicy;
 use crate::safety::{Cycle, Gate, Limits, Supervisor, Trip};
 use actor::env::EnvParams;
+use controller::action::FULL_ACTION_DIM;
 use controller::chain::ClosedChain;
 use controller::double_loop::{DoubleLoop, DoubleLoopParams, Measured};
 use controller::error::ControlError;
 use controller::grasp::{GraspDecomposition, env_from_wrists};
 use controller::insertion::{
-    FORCE_CHANNELS, FORCE_SCALE, Insertion, InsertionParams, MotionInput, depth_in_bore,
-    internal_force, motion_state, unsafe_outcome,
+    FORCE_CHANNELS, FORCE_SCALE, Insertion, InsertionParams, MOTION_DIM, MotionInput,
+    depth_in_bore, internal_force, motion_state, unsafe_outcome,
 };
 use controller::se3::Wrench;
 use controller::task::{Outcome, RewardInput, RewardParams, reward};
@@ -161,6 +162,14 @@ pub struct CycleRecord {
     pub outcome: Outcome,
     /// Whether the policy acted in this cycle.
     pub policy_step: bool,
+    /// The motion state the policy acted on (scaled, as it saw it), from the last policy step.
+    pub motion: [f64; MOTION_DIM],
+    /// The policy's raw action from the last policy step; the first `action_dim` entries.
+    pub action: [f64; FULL_ACTION_DIM],
+    /// Entries of the action.
+    pub action_dim: usize,
+    /// Action entries clipped to [-1, 1] at the last policy step.
+    pub clipped: usize,
     /// The reward of the high-level step this cycle ended, if it ended one.
     pub reward: Option<f64>,
 }
@@ -196,6 +205,7 @@ pub struct ControlLoop<'p> {
     outcome: Outcome,
     max_force: f64,
     clipped: usize,
+    last_clipped: usize,
     episode_return: f64,
 }
 
@@ -260,7 +270,7 @@ impl<'p> ControlLoop<'p> {
             residual: 0.0,
             depth: 0.0,
             grasp_force: 0.0,
-            motion: Vec::with_capacity(controller::insertion::MOTION_DIM),
+            motion: Vec::with_capacity(MOTION_DIM),
             history: vec![0.0; n * FORCE_CHANNELS],
             head: 0,
             forces: vec![0.0; n * FORCE_CHANNELS],
@@ -274,6 +284,7 @@ impl<'p> ControlLoop<'p> {
             outcome: Outcome::Running,
             max_force: 0.0,
             clipped: 0,
+            last_clipped: 0,
             episode_return: 0.0,
             p,
         };
@@ -431,7 +442,9 @@ impl<'p> ControlLoop<'p> {
             match self.control.step(&self.measured) {
                 Ok(out) => self.target = out.q_target,
                 Err(ControlError::Ik { .. }) => {
+                    // A step cut short counts, as in the simulation.
                     self.outcome = Outcome::Unreachable;
+                    self.step += 1;
                     step_reward = Some(self.step_reward());
                 }
                 Err(e) => return Err(e.into()),
@@ -447,6 +460,7 @@ impl<'p> ControlLoop<'p> {
             )
         {
             self.outcome = o;
+            self.step += 1;
             step_reward = Some(self.step_reward());
         }
         if self.outcome == Outcome::Running {
@@ -471,6 +485,10 @@ impl<'p> ControlLoop<'p> {
             swapped,
             outcome: self.outcome,
             policy_step,
+            motion: std::array::from_fn(|i| self.motion.get(i).copied().unwrap_or(0.0)),
+            action: std::array::from_fn(|i| self.action.get(i).copied().unwrap_or(0.0)),
+            action_dim: self.action.len(),
+            clipped: self.last_clipped,
             reward: step_reward,
         };
         self.cycle += 1;
@@ -526,7 +544,7 @@ impl<'p> ControlLoop<'p> {
                 force: self.measured.env.force.norm(),
                 residual_sq: self.residual_sq,
             },
-            self.step.max(1),
+            self.step,
             self.p.task.episode_steps,
         );
         self.episode_return += r;
