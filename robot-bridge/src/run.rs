@@ -66,6 +66,18 @@ pub enum RunError {
     /// The supervisor refused to arm.
     #[error("{0}")]
     Arm(#[from] ArmError),
+    /// The controllers do not run at the control loop's rate.
+    #[error(
+        "arm {arm}'s controller runs at {controller_hz} Hz, the config's low-level loop at {config_hz} Hz: set task.low_level_hz to the controller's rate"
+    )]
+    RateMismatch {
+        /// The arm.
+        arm: usize,
+        /// Its controller's rate, Hz.
+        controller_hz: f64,
+        /// The control loop's, Hz.
+        config_hz: f64,
+    },
     /// A program did not start playing.
     #[error(
         "arm {arm}: the servo program did not start within {timeout:?} (runtime state {state})"
@@ -165,6 +177,16 @@ pub fn run_episode(
     observe: &mut dyn FnMut(&CycleRecord, &CycleTiming) -> bool,
 ) -> Result<EpisodeReport, RunError> {
     let dry_run = params.dry_run;
+    let config_hz = 1.0 / params.control.dt;
+    for (arm, link) in links.iter().enumerate() {
+        if (link.rate() - config_hz).abs() > 1e-6 * config_hz {
+            return Err(RunError::RateMismatch {
+                arm,
+                controller_hz: link.rate(),
+                config_hz,
+            });
+        }
+    }
     let capacity = (params.task.episode_steps + 1) * params.control.substeps + 16;
     let nominal_period = 1.0 / links[0].rate();
     let states = [

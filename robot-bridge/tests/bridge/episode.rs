@@ -19,6 +19,7 @@ use robot_bridge::emulator::{Emulator, EmulatorConfig, RuntimeState};
 use robot_bridge::hotswap::{WeightsCheck, swap_channel};
 use robot_bridge::link::{Dashboard, Link, LinkError};
 use robot_bridge::run::{CycleTiming, RunError, RunOptions, run_episode};
+use robot_bridge::safety::Decision;
 use std::net::Ipv4Addr;
 use std::sync::mpsc;
 use std::time::Duration;
@@ -243,4 +244,43 @@ fn an_emulator_gone_mid_episode_stops_the_bridge_and_the_other_arm_pauses() {
         first.status().runtime == RuntimeState::Paused
     });
     assert!(paused, "{:?}", first.status());
+}
+
+#[test]
+fn a_dry_run_computes_every_cycle_and_commands_nothing() {
+    let env = env_params();
+    let mut rig = rig(&env);
+    let (_swapper, mut active) = swap_channel(policy(&env, 1), 1);
+    let params = ControlParams::from_env(&env, &env.target_center, 0.0, 0.05, true);
+    let start = rig.view.peg_pose();
+    let mut decisions = Vec::new();
+    let options = RunOptions {
+        max_cycles: Some(100),
+        ..RunOptions::default()
+    };
+    let report = run_episode(
+        &mut rig.links,
+        params,
+        &mut active,
+        &options,
+        &mut |r: &CycleRecord, _: &CycleTiming| {
+            decisions.push(r.gate.decision);
+            true
+        },
+    )
+    .expect("the dry run runs");
+    assert_eq!(report.cycles, 100);
+    assert!(report.trip.is_none(), "{:?}", report.trip);
+    // Every cycle decided on targets the control law wanted, and none was sent: no program
+    // ever ran, and the peg is where it was.
+    assert!(
+        decisions.iter().all(|d| matches!(d, Decision::DryRun(_))),
+        "{decisions:?}"
+    );
+    for e in &rig.emulators {
+        assert_eq!(e.status().runtime, RuntimeState::Stopped);
+        assert!(!e.status().program_loaded);
+    }
+    let moved = (rig.view.peg_pose().translation.vector - start.translation.vector).norm();
+    assert!(moved < 1e-4, "the peg moved {moved} m");
 }
