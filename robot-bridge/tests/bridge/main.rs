@@ -2,6 +2,7 @@
 //! emulator over loopback TCP, both emulated arms coupled in one scene, the safety supervisor
 //! and hot-swap.
 
+mod alloc;
 mod codec;
 mod coupled;
 mod emulator;
