@@ -1,6 +1,7 @@
 //! The robot bridge's one integration-test binary: the RTDE codec, then the client against the
-//! emulator over loopback TCP, both emulated arms coupled in one scene, the safety supervisor
-//! and hot-swap.
+//! emulator over loopback TCP, both emulated arms coupled in one scene, the safety supervisor,
+//! hot-swap, the control loop end to end on the coupled emulator, and that its cycle does not
+//! allocate.
 
 mod alloc;
 mod codec;
