@@ -292,6 +292,7 @@ pub fn run(args: &BenchArgs, config: Option<&std::path::Path>) -> Result<ExitCod
         "swaps": swaps,
         "rejected": rejected,
         "successes": successes(&baseline),
+        "outcomes": baseline.iter().map(|r| format!("{:?} in {} steps, max |F_env| {:.1} N", r.outcome, r.steps, r.max_force)).collect::<Vec<_>>(),
         "successes_swap": successes(&with_swaps),
     });
 
