@@ -264,10 +264,14 @@ pub fn run(args: &BridgeArgs, config: Option<&Path>) -> Result<ExitCode> {
                 None => break,
             },
         };
-        if args.power_up {
-            for a in &addrs {
-                Dashboard::connect(a.dashboard, Duration::from_secs(2))?.power_up()?;
-            }
+        if args.power_up
+            && let Err(e) = addrs.iter().try_for_each(|a| {
+                Dashboard::connect(a.dashboard, Duration::from_secs(2))?.power_up()
+            })
+        {
+            eprintln!("lac bridge: cannot power the arms up ({e}); reconnecting");
+            std::thread::sleep(Duration::from_secs(1));
+            continue;
         }
         if !std::mem::take(&mut armed_by_flag) {
             eprintln!(
@@ -297,10 +301,12 @@ pub fn run(args: &BridgeArgs, config: Option<&Path>) -> Result<ExitCode> {
             Ok(report) => {
                 ran += 1;
                 print(format_args!("{}", report_json(episode, &report)))?;
+                // After a trip the controllers may be gone (a stale state): reconnect.
                 if report.trip.is_some() {
                     failures += 1;
+                } else {
+                    links = Some(pair);
                 }
-                links = Some(pair);
             }
             Err(e) => {
                 ran += 1;

@@ -67,7 +67,9 @@ pub enum LinkError {
 /// The URScript program the bridge runs on each controller: `servoj` towards the six input
 /// double registers from [`TARGET_REGISTER_BASE`] every controller period (`t` = 1 / `rate`),
 /// with the RTDE watchdog armed on the counter register ([`WATCHDOG_REGISTER`]): writes slower
-/// than `watchdog_hz` pause the program, so a bridge that stops commanding stops the arm.
+/// than `watchdog_hz` stop the program, so a bridge that stops commanding stops the arm. Stop,
+/// not pause: a paused program resumed from the pendant would servo to whatever stale target
+/// the registers still hold.
 pub fn servo_program(rate: f64, watchdog_hz: f64) -> String {
     let reads: Vec<String> = (0..6)
         .map(|j| format!("read_input_float_register({})", TARGET_REGISTER_BASE + j))
@@ -75,7 +77,7 @@ pub fn servo_program(rate: f64, watchdog_hz: f64) -> String {
     format!(
         "def lac_servo():\n  \
          # joint targets from the LAC bridge, tracked at the controller's rate\n  \
-         rtde_set_watchdog(\"input_int_register_{WATCHDOG_REGISTER}\", {watchdog_hz}, \"pause\")\n  \
+         rtde_set_watchdog(\"input_int_register_{WATCHDOG_REGISTER}\", {watchdog_hz}, \"stop\")\n  \
          while True:\n    \
          q = [{}]\n    \
          servoj(q, 0, 0, {}, 0.1, 300)\n  \
@@ -297,6 +299,6 @@ mod tests {
         assert_eq!(program.targets, [24, 25, 26, 27, 28, 29]);
         let watchdog = program.watchdog.expect("armed");
         assert_eq!(watchdog.frequency, 10.0);
-        assert_eq!(watchdog.action, WatchdogAction::Pause);
+        assert_eq!(watchdog.action, WatchdogAction::Stop);
     }
 }

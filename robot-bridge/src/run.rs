@@ -11,7 +11,7 @@
 //!    through;
 //! 5. stop at the episode's end, a trip, a read that times out (the freshness limit) or a
 //!    broken connection. The bridge then writes nothing more, so the program's RTDE watchdog
-//!    pauses it: an arm never runs on after the bridge stops.
+//!    stops it: an arm never runs on after the bridge stops.
 //!
 //! The period between two cycles' writes is recorded for the jitter figures.
 

@@ -10,7 +10,7 @@
 //!   object's workspace box, the contact force above F_max, the internal grasp force above its
 //!   limit and a non-finite target all hold.
 //! - [`Response::Stop`]: nothing more is commanded, so the controller's RTDE watchdog takes over
-//!   (the bridge's program pauses). State older than its limit stops: commanding on stale state
+//!   (the bridge's program stops). State older than its limit stops: commanding on stale state
 //!   is commanding blind.
 //!
 //! The supervisor starts [`Mode::Disarmed`] and commands only once told to [`arm`](Supervisor::arm);
