@@ -97,13 +97,20 @@ fn episode(
         Link::connect(pair.emulators[0].arm_addrs(), client)?,
         Link::connect(pair.emulators[1].arm_addrs(), client)?,
     ];
+    // The controllers were started at normal priority (threads inherit their creator's): only
+    // the control loop is real-time, as it is against real controllers.
+    let realtime = crate::priority::realtime(80).is_ok();
     let report = run_episode(
         &mut links,
         params.clone(),
         active,
         &RunOptions::default(),
         observe,
-    )?;
+    );
+    if realtime {
+        crate::priority::normal()?;
+    }
+    let report = report?;
     if let Some(fault) = pair.view.fault() {
         anyhow::bail!("the emulated scene failed: {fault}");
     }
@@ -126,7 +133,8 @@ pub fn run(args: &BenchArgs, config: Option<&std::path::Path>) -> Result<ExitCod
         None => (fresh(&cfg, spaces, 1, None)?, "a fresh policy".to_owned()),
     };
     let nominal = ControlParams::from_env(&env, &env.target_center, 0.0, 0.05, false);
-    let realtime = match crate::priority::realtime(80) {
+    // Asked for again around each episode (`episode`); this only tells whether it is granted.
+    let realtime = match crate::priority::realtime(80).and_then(|()| crate::priority::normal()) {
         Ok(()) => true,
         Err(e) => {
             eprintln!("lac bench bridge: the control loop runs at normal priority ({e})");

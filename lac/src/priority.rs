@@ -37,3 +37,17 @@ pub fn background() -> io::Result<()> {
         Err(io::Error::last_os_error())
     }
 }
+
+/// Returns the calling thread to the normal time-sharing policy (`SCHED_OTHER`), for threads it
+/// starts from then on (threads inherit their creator's policy).
+#[allow(unsafe_code)]
+pub fn normal() -> io::Result<()> {
+    let param = nix::libc::sched_param { sched_priority: 0 };
+    // SAFETY: as in `realtime`.
+    let rc = unsafe { nix::libc::sched_setscheduler(0, nix::libc::SCHED_OTHER, &param) };
+    if rc == 0 {
+        Ok(())
+    } else {
+        Err(io::Error::last_os_error())
+    }
+}
