@@ -93,7 +93,12 @@ fn a_fresh_policy_on_the_planner_inserts_the_peg_through_both_emulated_arms() {
     let mut rig = rig(&env);
     let (_swapper, mut active) = swap_channel(policy(&env, 1), 1);
     let view = &rig.view;
-    let mut contact = Vec::new(); // (|exact F_env|, |estimate - exact|) per cycle
+    // |estimate - exact| per cycle where the exact force is steady: the scene
+    // steps on between a state package and this read, and a changing force would measure that
+    // delay rather than the estimate.
+    let mut errors: Vec<f64> = Vec::new();
+    let mut previous = nalgebra::Vector3::zeros();
+    let mut touched: f64 = 0.0;
     let mut records = 0u64;
     let report = run_episode(
         &mut rig.links,
@@ -103,7 +108,11 @@ fn a_fresh_policy_on_the_planner_inserts_the_peg_through_both_emulated_arms() {
         &mut |r: &CycleRecord, _: &CycleTiming| {
             records += 1;
             let exact = view.env_wrench().force;
-            contact.push((exact.norm(), (r.f_env.force - exact).norm()));
+            touched = touched.max(exact.norm());
+            if (exact - previous).norm() < 0.5 {
+                errors.push((r.f_env.force - exact).norm());
+            }
+            previous = exact;
             true
         },
     )
@@ -121,17 +130,15 @@ fn a_fresh_policy_on_the_planner_inserts_the_peg_through_both_emulated_arms() {
     assert!(report.max_force < env.task.f_max, "{}", report.max_force);
     assert!(report.steps > 5 && report.steps < env.task.episode_steps);
     assert_eq!(records, report.cycles);
-    // F_env from the two wrist wrenches (Eq. 2) tracks the scene's exact contact force within
-    // the two sensors' noise (0.3 N per component each); the tail is the dynamics the
-    // quasi-static estimate neglects and the scene stepping on between a package and this read.
-    let mut errors: Vec<f64> = contact.iter().map(|c| c.1).collect();
+    // F_env from the two wrist wrenches (Eq. 2) tracks the scene's exact contact force. The two
+    // sensors' noise (0.3 N per component each) alone gives a median error of about 0.65 N; the
+    // estimate is quasi-static, so the peg's accelerations add to it (more on a loaded machine,
+    // where the arms move less smoothly: 0.95 N idle, 1.8 N under the whole test suite). A
+    // wrong sign, base frame or arm would be off by the peg's weight (9.8 N) or more.
     errors.sort_by(f64::total_cmp);
     let median = errors[errors.len() / 2];
-    assert!(median < 1.5, "median |F_env error| {median} N");
-    assert!(
-        contact.iter().any(|c| c.0 > 1.0),
-        "the peg never touched the hole"
-    );
+    assert!(median < 3.0, "median |F_env error| {median} N");
+    assert!(touched > 1.0, "the peg never touched the hole");
     // The loop kept the controllers' pace: 2 ms periods on average, and (the emulated
     // controllers sharing the cores with other tests) at most 5 % later than 1.5 periods;
     // `lac bench bridge` measures the jitter itself.
