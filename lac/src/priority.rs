@@ -2,8 +2,8 @@
 //! allows it, the weights checker in the background, so that checking a 300 KB policy never
 //! delays a control cycle on a machine with few cores.
 //!
-//! The libc calls are the only unsafe code in the project: neither std nor nix wraps
-//! `sched_setscheduler`.
+//! Besides the learner's matrix-multiply views and the tests' counting allocators, these libc
+//! calls are the project's only unsafe code: neither std nor nix wraps `sched_setscheduler`.
 
 use std::io;
 
