@@ -39,8 +39,10 @@ use crate::params::{MountParams, SceneParams};
 use crate::sim::Scene;
 use controller::double_loop::{DoubleLoop, DoubleLoopParams, Measured};
 use controller::error::ControlError;
+use controller::grasp::GraspDecomposition;
 use controller::insertion::{
-    Insertion, InsertionParams, MotionInput, motion_state, unsafe_outcome as unsafe_outcome_of,
+    Insertion, InsertionParams, MotionInput, internal_force, motion_state,
+    unsafe_outcome as unsafe_outcome_of,
 };
 use controller::se3::Wrench;
 use controller::task::{
@@ -441,13 +443,10 @@ impl Env for PegInHoleEnv {
                 .scene
                 .chain()
                 .object_from_joints(&episode.measured.q);
-            unsafe_outcome = unsafe_outcome_of(
-                &p.task,
-                episode.scene.chain(),
-                &episode.measured,
-                &estimate.pose,
-                estimate.residual_m,
-            );
+            let grasp = GraspDecomposition::at_pose(&estimate.pose, &episode.scene.chain().grasp);
+            let squeeze = internal_force(&grasp, &episode.measured.wrist);
+            unsafe_outcome =
+                unsafe_outcome_of(&p.task, &episode.measured, estimate.residual_m, squeeze);
             if unsafe_outcome.is_some() {
                 break;
             }

@@ -41,6 +41,7 @@
 use crate::chain::ClosedChain;
 use crate::double_loop::Measured;
 use crate::grasp::GraspDecomposition;
+use crate::se3::Wrench;
 use crate::task::Outcome;
 use crate::ur::Joints;
 use nalgebra::{Isometry3, Vector3};
@@ -179,27 +180,25 @@ pub fn depth_in_bore(mouth: &Isometry3<f64>, tip: &Vector3<f64>, bore_radius: f6
 }
 
 /// Why a low-level sample is unsafe, if it is: `|F_env|` above `f_max`, the arms' two estimates
-/// of the peg (at `object`, `residual` m apart) disagreeing beyond `chain_residual_max`, or an
-/// internal force between the grippers above `internal_force_max`.
+/// of the peg `residual` m apart (beyond `chain_residual_max`), or the internal force between
+/// the grippers, `squeeze` N ([`internal_force`]), above `internal_force_max`.
 pub fn unsafe_outcome(
     p: &InsertionParams,
-    chain: &ClosedChain,
     measured: &Measured,
-    object: &Isometry3<f64>,
     residual: f64,
+    squeeze: f64,
 ) -> Option<Outcome> {
     if measured.env.force.norm() > p.f_max {
         return Some(Outcome::ForceLimit);
     }
-    let squeeze = internal_force(chain, measured, object);
     (residual > p.chain_residual_max || squeeze > p.internal_force_max)
         .then_some(Outcome::ChainViolated)
 }
 
-/// The larger of the two grippers' internal (squeezing) force magnitudes, N.
-pub fn internal_force(chain: &ClosedChain, measured: &Measured, object: &Isometry3<f64>) -> f64 {
-    let grasp = GraspDecomposition::at_pose(object, &chain.grasp);
-    let internal = grasp.internal(&measured.wrist);
+/// The larger of the two grippers' internal (squeezing) force magnitudes in the wrenches
+/// `wrist`, N, for the object's grasp decomposition `grasp`.
+pub fn internal_force(grasp: &GraspDecomposition, wrist: &[Wrench; 2]) -> f64 {
+    let internal = grasp.internal(wrist);
     internal[0].force.norm().max(internal[1].force.norm())
 }
 

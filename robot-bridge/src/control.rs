@@ -313,7 +313,7 @@ impl<'p> ControlLoop<'p> {
             env_from_wrists(&grasp, &self.measured.wrist, &Wrench::zero(), model, &r_env);
         let tip = self.object * nalgebra::Point3::from(self.p.control.env_point);
         self.depth = depth_in_bore(&self.p.mouth, &tip.coords, self.p.depth_radius);
-        self.grasp_force = internal_force(&self.p.chain, &self.measured, &self.object);
+        self.grasp_force = internal_force(&grasp, &self.measured.wrist);
     }
 
     fn safety_cycle(&self, state_age: [f64; 2], target: [Joints; 2]) -> Cycle {
@@ -453,10 +453,9 @@ impl<'p> ControlLoop<'p> {
         if self.outcome == Outcome::Running
             && let Some(o) = unsafe_outcome(
                 &self.p.task,
-                &self.p.chain,
                 &self.measured,
-                &self.object,
                 self.residual,
+                self.grasp_force,
             )
         {
             self.outcome = o;
