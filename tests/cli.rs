@@ -1,5 +1,5 @@
-//! End-to-end tests of the `lac` binary: help, `config check`, the not-built subcommands, the
-//! short runs of the built ones, and `lac ur-sim` serving two controllers until SIGTERM.
+//! End-to-end tests of the `lac` binary: help, `config check`, `lac report` on runs it finds,
+//! the short runs of the others, and `lac ur-sim` serving two controllers until SIGTERM.
 
 use std::io::{BufRead, BufReader};
 use std::net::{Ipv4Addr, SocketAddr, TcpListener, TcpStream};
@@ -10,9 +10,6 @@ use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
 use robot_bridge::client::{ClientConfig, RobotState, RtdeClient, STATE_OUTPUTS};
-
-/// Each subcommand not built yet and the one line it prints.
-const NOT_BUILT: [(&str, &str); 1] = [("report", "issue 6: recordings and reports")];
 
 fn workspace_root() -> &'static Path {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -97,10 +94,7 @@ fn help_lists_every_subcommand() {
     let output = lac(&["--help"]);
     assert!(output.status.success(), "{}", stderr(&output));
     let help = stdout(&output);
-    let top_level = NOT_BUILT
-        .iter()
-        .map(|(name, _)| name.split(' ').next().unwrap_or(name));
-    for name in top_level.chain([
+    for name in [
         "config",
         "train",
         "learner",
@@ -113,7 +107,8 @@ fn help_lists_every_subcommand() {
         "ur-sim",
         "bridge",
         "bench",
-    ]) {
+        "report",
+    ] {
         assert!(
             help.lines()
                 .any(|line| line.trim_start().starts_with(&format!("{name} "))),
@@ -219,27 +214,159 @@ fn config_check_names_a_missing_file() {
     );
 }
 
-#[test]
-fn not_built_subcommands_exit_2_with_one_line() {
-    for (name, plan) in NOT_BUILT {
-        let output = lac(&name.split(' ').collect::<Vec<_>>());
-        assert_eq!(output.status.code(), Some(2), "lac {name}");
-        assert_eq!(
-            stderr(&output),
-            format!("error: `lac {name}` is not built yet ({plan})\n")
-        );
-        assert_eq!(stdout(&output), "", "lac {name}");
+/// A run directory `runs/<name>/seed-<seed>` with a two-row `curve.csv` and, when asked, a
+/// fresh checkpoint of the shipped config's networks.
+fn fake_run(runs: &Path, name: &str, seed: u64, checkpoint: bool) {
+    let dir = runs.join(name).join(format!("seed-{seed}"));
+    std::fs::create_dir_all(&dir).expect("run dir");
+    std::fs::write(
+        dir.join("curve.csv"),
+        "env_steps,updates,wall_s,eval_success_rate,eval_mean_return,eval_mean_steps\n\
+         5000,0,10.0,1.0000,180.0,50.00\n10000,5000,40.0,0.9000,160.0,60.00\n",
+    )
+    .expect("curve");
+    if checkpoint {
+        fresh_checkpoint(&dir.join("learner.safetensors"));
     }
 }
 
 #[test]
-fn not_built_subcommands_take_any_arguments() {
-    let output = lac(&["report", "--machines", "a,b", "-x", "3"]);
-    assert_eq!(output.status.code(), Some(2));
+fn report_evaluates_the_runs_it_finds_and_says_what_is_missing() {
+    let scratch = Scratch::new("report");
+    let runs = scratch.0.join("runs");
+    fake_run(&runs, "lac", 1, true);
+    fake_run(&runs, "lac", 2, false);
+    let out = scratch.0.join("results");
+    let output = lac(&[
+        "report",
+        "--runs",
+        runs.to_str().expect("utf-8"),
+        "--out",
+        out.to_str().expect("utf-8"),
+        "--episodes",
+        "2",
+    ]);
+    assert_eq!(output.status.code(), Some(0), "{}", stderr(&output));
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).expect("json"))
+            .expect("valid JSON");
+    let algorithms = report["algorithms"].as_array().expect("algorithms");
+    let names: Vec<&str> = algorithms
+        .iter()
+        .filter_map(|a| a["name"].as_str())
+        .collect();
     assert_eq!(
-        stderr(&output),
-        "error: `lac report` is not built yet (issue 6: recordings and reports)\n"
+        names,
+        ["LAC", "TD3", "SAC", "LAC w/ fixed Imp", "LAC w/o LSTM"],
+        "the paper's five, in its order"
     );
+    let lac_runs = algorithms[0]["runs"].as_array().expect("runs");
+    assert_eq!(lac_runs.len(), 2, "{lac_runs:?}");
+    assert!(
+        lac_runs[1]["checkpoint"].is_null(),
+        "seed 2 has a curve only"
+    );
+    let scenarios: Vec<&str> = algorithms[0]["scenarios"]
+        .as_array()
+        .expect("scenarios")
+        .iter()
+        .filter_map(|s| s["scenario"].as_str())
+        .collect();
+    assert_eq!(
+        scenarios,
+        [
+            "nominal",
+            "hole-error",
+            "material:kl_bl",
+            "material:kl_bs",
+            "material:ks_bl",
+            "material:ks_bs"
+        ]
+    );
+    for s in algorithms[0]["scenarios"].as_array().expect("scenarios") {
+        assert_eq!(s["pooled"]["trials"], 2, "one checkpoint, 2 episodes: {s}");
+        assert_eq!(s["per_seed"][0][0], 1, "{s}");
+    }
+    for a in &algorithms[1..] {
+        assert_eq!(a["runs"].as_array().map(Vec::len), Some(0), "{a}");
+    }
+    // The nominal figures are `lac eval`'s on the same checkpoint, scenario and seeds.
+    let checkpoint = runs.join("lac/seed-1/learner.safetensors");
+    let eval = lac(&[
+        "eval",
+        "--checkpoint",
+        checkpoint.to_str().expect("utf-8"),
+        "--episodes",
+        "2",
+        "--json",
+    ]);
+    assert_eq!(eval.status.code(), Some(0), "{}", stderr(&eval));
+    let eval: serde_json::Value = serde_json::from_str(&stdout(&eval)).expect("eval JSON");
+    let nominal = &algorithms[0]["scenarios"][0]["pooled"];
+    for key in ["successes", "max_force_mean", "steps_mean"] {
+        assert_eq!(nominal[key], eval[key], "{key}");
+    }
+    // The tables say what is not trained, and which claims could not be tested.
+    let md = std::fs::read_to_string(out.join("report.md")).expect("report.md");
+    assert!(md.contains("| TD3 | `td3.toml` | not trained"), "{md}");
+    assert!(md.contains("| LAC | `lac.toml` | 1, 2 | 1 |"), "{md}");
+    assert!(
+        md.contains("not tested: no checkpoint of LAC w/ fixed Imp"),
+        "{md}"
+    );
+    assert!(
+        md.contains("(18/20)"),
+        "the paper's hole-error successes beside ours: {md}"
+    );
+    for figure in [
+        "training-return",
+        "training-success",
+        "nominal-depth",
+        "nominal-force",
+    ] {
+        let png = std::fs::read(out.join("figures").join(format!("{figure}.png"))).expect(figure);
+        assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n", "{figure}");
+        assert!(
+            md.contains(&format!("figures/{figure}.png")),
+            "{figure} in the report"
+        );
+    }
+}
+
+#[test]
+fn report_refuses_no_runs_and_a_checkpoint_of_another_config() {
+    let scratch = Scratch::new("report-bad");
+    let runs = scratch.0.join("runs");
+    let out = scratch.0.join("results");
+    let args = |runs: &Path| {
+        lac(&[
+            "report",
+            "--runs",
+            runs.to_str().expect("utf-8"),
+            "--out",
+            out.to_str().expect("utf-8"),
+            "--episodes",
+            "1",
+        ])
+    };
+    let output = args(&runs);
+    assert_eq!(output.status.code(), Some(1));
+    let err = stderr(&output);
+    assert!(
+        err.contains("no runs under") && err.contains("runs"),
+        "{err}"
+    );
+    // LAC's networks (9 actions) where the fixed-impedance ablation's (3) belong.
+    fake_run(&runs, "lac-fixed-imp", 1, true);
+    let output = args(&runs);
+    assert_eq!(output.status.code(), Some(1));
+    let err = stderr(&output);
+    assert!(
+        err.contains("lac-fixed-imp/seed-1/learner.safetensors under lac-fixed-imp.toml")
+            && err.contains("trained for"),
+        "{err}"
+    );
+    assert!(!out.join("report.md").exists(), "nothing written");
 }
 
 #[test]

@@ -38,8 +38,10 @@ pub enum Command {
     Eval(EvalArgs),
     /// Plot runs' evaluation curves (PNG, SVG and a merged CSV), mean ± std over the runs
     Plot(PlotArgs),
-    /// Write a report of a run (not built yet)
-    Report(Pending),
+    /// Run the paper's experiments on the trained checkpoints of its five algorithms and write
+    /// `report.md` (its tables, its numbers beside ours, which claims hold), `report.json` and
+    /// figures
+    Report(ReportArgs),
     /// Summarise a recorded episode (MCAP) and re-simulate it from its recorded actions, under
     /// its recorded config (exit 3 if it differs)
     Replay(ReplayArgs),
@@ -68,13 +70,24 @@ pub enum ConfigCommand {
     Show,
 }
 
-/// The arguments of a subcommand that is not built yet: any, so that its future options get the
-/// "not built yet" answer rather than a usage error.
+/// `lac report`.
 #[derive(Args, Debug)]
-pub struct Pending {
-    /// Arguments for the subcommand to come.
-    #[arg(trailing_var_arg = true, allow_hyphen_values = true, hide = true)]
-    pub args: Vec<String>,
+pub struct ReportArgs {
+    /// Where the runs are: <RUNS>/<run.name>/seed-<N>/, as `lac train` writes them.
+    #[arg(long, default_value = "runs")]
+    pub runs: PathBuf,
+    /// Folder to write report.md, report.json and figures/ in.
+    #[arg(long, default_value = "results")]
+    pub out: PathBuf,
+    /// Evaluation episodes per scenario and checkpoint (the paper: 20).
+    #[arg(long, default_value_t = 20)]
+    pub episodes: usize,
+    /// Seed of the first evaluation episode (`lac eval`'s default).
+    #[arg(long, default_value_t = 1_000_000)]
+    pub seed: u64,
+    /// Worker threads [default: all cores].
+    #[arg(long)]
+    pub threads: Option<usize>,
 }
 
 /// `lac keygen`.

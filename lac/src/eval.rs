@@ -23,12 +23,37 @@ use crate::cli::{EvalArgs, EvalPolicy, EvalScenario};
 
 /// What acts in an evaluation: the scripted baseline or a trained actor (mean action).
 #[derive(Debug, Clone)]
-enum Agent {
+pub(crate) enum Agent {
+    /// The PD planner with fixed impedance.
     Scripted(ScriptedPolicy),
+    /// A trained actor on its mean action.
     Trained(Box<learner::Policy>),
 }
 
 impl Agent {
+    /// The actor of the learner checkpoint at `path`.
+    pub(crate) fn trained(path: &Path) -> Result<Self> {
+        Ok(Agent::Trained(Box::new(
+            learner::Policy::load(path)
+                .with_context(|| format!("cannot load the policy in {}", path.display()))?,
+        )))
+    }
+
+    /// Fails, naming both, unless this agent acts on the observations and actions of `params`'
+    /// task.
+    pub(crate) fn check_fits(&self, params: &EnvParams) -> Result<()> {
+        if let Agent::Trained(p) = self {
+            let (want, have) = (p.spaces(), PegInHoleEnv::new(params.clone()).spaces());
+            if want != have {
+                bail!(
+                    "the checkpoint's policy was trained for {want:?}, this config's task has \
+                     {have:?} (pass the config it was trained with)"
+                );
+            }
+        }
+        Ok(())
+    }
+
     fn act(&mut self, obs: &controller::task::Observation, out: &mut Vec<f64>) -> Result<()> {
         match self {
             Agent::Scripted(p) => {
@@ -47,14 +72,28 @@ use crate::{config_file, print};
 
 /// One episode's result.
 #[derive(Debug, Clone, Copy)]
-struct Episode {
-    outcome: Outcome,
-    max_force: f64,
-    steps: usize,
+pub(crate) struct Episode {
+    /// How it ended.
+    pub outcome: Outcome,
+    /// The largest contact force of any step, N.
+    pub max_force: f64,
+    /// High-level steps taken.
+    pub steps: usize,
+}
+
+/// Which episodes to run and on how many threads.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Plan {
+    /// Episodes; episode i has seed `first_seed + i`.
+    pub episodes: usize,
+    /// The first episode's seed.
+    pub first_seed: u64,
+    /// Worker threads.
+    pub threads: usize,
 }
 
 /// Mean and population standard deviation, or `None` for no samples.
-fn mean_std(xs: &[f64]) -> Option<(f64, f64)> {
+pub(crate) fn mean_std(xs: &[f64]) -> Option<(f64, f64)> {
     if xs.is_empty() {
         return None;
     }
@@ -66,7 +105,7 @@ fn mean_std(xs: &[f64]) -> Option<(f64, f64)> {
 
 /// The scenarios `scenario` stands for, each with its name in reports and recordings: one, or
 /// one per material.
-fn scenarios(cfg: &Config, scenario: EvalScenario) -> Vec<(String, Scenario)> {
+pub(crate) fn scenarios(cfg: &Config, scenario: EvalScenario) -> Vec<(String, Scenario)> {
     match scenario {
         EvalScenario::Nominal => vec![(scenario.name().to_owned(), Scenario::NOMINAL)],
         EvalScenario::HoleError => vec![(
@@ -114,21 +153,18 @@ pub fn run(args: &EvalArgs, config: Option<&std::path::Path>) -> Result<ExitCode
     let path = config_file::locate(config)?;
     let cfg = lac_wire::config::load(&path)?;
     let (policy, policy_name) = match (&args.checkpoint, args.policy) {
-        (Some(path), _) => (
-            Agent::Trained(Box::new(learner::Policy::load(path).with_context(
-                || format!("cannot load the policy in {}", path.display()),
-            )?)),
-            path.display().to_string(),
-        ),
+        (Some(path), _) => (Agent::trained(path)?, path.display().to_string()),
         (None, Some(p @ EvalPolicy::Scripted)) => (
             Agent::Scripted(ScriptedPolicy::from_config(&cfg)),
             p.name().to_owned(),
         ),
         (None, None) => bail!("say what to evaluate: --policy scripted or --checkpoint FILE"),
     };
-    let threads = args.threads.unwrap_or_else(|| {
-        std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get)
-    });
+    let plan = Plan {
+        episodes: args.episodes,
+        first_seed: args.seed,
+        threads: args.threads.unwrap_or_else(all_cores),
+    };
     if args.episodes == 0 {
         bail!("--episodes must be at least 1");
     }
@@ -140,23 +176,16 @@ pub fn run(args: &EvalArgs, config: Option<&std::path::Path>) -> Result<ExitCode
     for (name, scenario) in scenarios(&cfg, args.scenario) {
         let params = EnvParams::from_config(&cfg, scenario);
         let started = Instant::now();
-        if let Agent::Trained(p) = &policy {
-            let (want, have) = (p.spaces(), PegInHoleEnv::new(params.clone()).spaces());
-            if want != have {
-                bail!(
-                    "the checkpoint's policy was trained for {want:?}, this config's task has \
-                     {have:?} (pass the config it was trained with)"
-                );
-            }
+        policy.check_fits(&params)?;
+        let episodes = run_episodes(&params, &policy, plan, &name, record.as_ref())?;
+        let mut json = serde_json::json!({ "policy": policy_name, "scenario": name });
+        let fields = json.as_object_mut().expect("an object");
+        if let serde_json::Value::Object(summary) = serde_json::to_value(Summary::of(&episodes))? {
+            fields.extend(summary);
         }
-        let episodes = run_episodes(&params, &policy, args, threads, &name, record.as_ref())?;
-        reports.push(report(
-            &name,
-            &policy_name,
-            args,
-            &episodes,
-            started.elapsed().as_secs_f64(),
-        ));
+        fields.insert("first_seed".into(), args.seed.into());
+        fields.insert("wall_s".into(), started.elapsed().as_secs_f64().into());
+        reports.push(json);
     }
     let json = if reports.len() == 1 {
         reports.pop().expect("one report")
@@ -173,7 +202,7 @@ pub fn run(args: &EvalArgs, config: Option<&std::path::Path>) -> Result<ExitCode
 
 /// Where and with what metadata `--record` writes each episode.
 #[derive(Debug, Clone)]
-struct Record {
+pub(crate) struct Record {
     dir: PathBuf,
     /// The metadata every episode shares (its seed and scenario are set per episode).
     meta: EpisodeMeta,
@@ -276,27 +305,31 @@ fn low_level(s: &LowLevelSample) -> LowLevel {
     }
 }
 
-/// Runs the episodes with seeds `args.seed + i` on `threads` workers, each with its own
-/// environment. Results come back in seed order, whatever the scheduling.
-fn run_episodes(
+/// The machine's cores (1 when it cannot tell).
+pub(crate) fn all_cores() -> usize {
+    std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get)
+}
+
+/// Runs `plan`'s episodes on its workers, each with its own environment, under a progress bar
+/// named `name`. Results come back in seed order, whatever the scheduling.
+pub(crate) fn run_episodes(
     params: &EnvParams,
     policy: &Agent,
-    args: &EvalArgs,
-    threads: usize,
+    plan: Plan,
     name: &str,
     record: Option<&Record>,
 ) -> Result<Vec<Episode>> {
     let scene = scene(params);
-    let bar = ProgressBar::new(args.episodes as u64).with_style(
+    let bar = ProgressBar::new(plan.episodes as u64).with_style(
         ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} episodes, {elapsed}")
             .expect("valid template")
             .progress_chars("=> "),
     );
     bar.set_prefix(name.to_owned());
     let next = AtomicUsize::new(0);
-    let results = Mutex::new(vec![None; args.episodes]);
+    let results = Mutex::new(vec![None; plan.episodes]);
     std::thread::scope(|s| -> Result<()> {
-        let workers: Vec<_> = (0..threads.min(args.episodes))
+        let workers: Vec<_> = (0..plan.threads.clamp(1, plan.episodes.max(1)))
             .map(|_| {
                 s.spawn(|| -> Result<()> {
                     let mut env = PegInHoleEnv::new(params.clone());
@@ -304,11 +337,11 @@ fn run_episodes(
                     let mut agent = policy.clone();
                     loop {
                         let i = next.fetch_add(1, Ordering::Relaxed);
-                        if i >= args.episodes {
+                        if i >= plan.episodes {
                             return Ok(());
                         }
-                        let seed = args.seed + i as u64;
-                        let writer = match record {
+                        let seed = plan.first_seed + i as u64;
+                        let mut writer = match record {
                             Some(r) => {
                                 let meta = EpisodeMeta {
                                     seed,
@@ -319,8 +352,12 @@ fn run_episodes(
                             }
                             None => None,
                         };
-                        let episode = run_episode(&mut env, &mut agent, seed, writer)
+                        let sink = writer.as_mut().map(|w| w as &mut dyn Sink);
+                        let episode = run_episode(&mut env, &mut agent, seed, sink)
                             .with_context(|| format!("episode with seed {seed}"))?;
+                        if let Some(w) = writer {
+                            w.finish()?;
+                        }
                         tracing::debug!(seed, ?episode, "episode done");
                         results.lock().expect("no worker panicked")[i] = Some(episode);
                         bar.inc(1);
@@ -342,18 +379,37 @@ fn run_episodes(
         .collect())
 }
 
-/// One episode; with a writer, every step and low-level sample recorded.
-fn run_episode<W: std::io::Write + std::io::Seek>(
+/// Where an episode's samples and steps go as it runs: a recording, or a trace in memory.
+pub(crate) trait Sink {
+    /// One low-level sample, in time order.
+    fn low_level(&mut self, s: &LowLevelSample) -> Result<()>;
+    /// One high-level step, after its low-level samples.
+    fn high_level(&mut self, h: &HighLevel<'_>) -> Result<()>;
+}
+
+impl<W: std::io::Write + std::io::Seek> Sink for EpisodeWriter<W> {
+    fn low_level(&mut self, s: &LowLevelSample) -> Result<()> {
+        Ok(EpisodeWriter::low_level(self, &low_level(s))?)
+    }
+
+    fn high_level(&mut self, h: &HighLevel<'_>) -> Result<()> {
+        Ok(EpisodeWriter::high_level(self, h)?)
+    }
+}
+
+/// One episode; with a sink, every step and low-level sample handed to it (the environment
+/// must be tracing).
+pub(crate) fn run_episode(
     env: &mut PegInHoleEnv,
     agent: &mut Agent,
     seed: u64,
-    mut writer: Option<EpisodeWriter<W>>,
+    mut sink: Option<&mut dyn Sink>,
 ) -> Result<Episode> {
     let mut obs = env.reset(seed)?;
     let mut t = 0.0;
-    if let Some(w) = &mut writer {
+    if let Some(w) = &mut sink {
         for s in env.trace() {
-            w.low_level(&low_level(s))?;
+            w.low_level(s)?;
             t = s.t_s;
         }
     }
@@ -363,10 +419,10 @@ fn run_episode<W: std::io::Write + std::io::Seek>(
     loop {
         agent.act(&obs, &mut action)?;
         let (next, info) = env.step(&action)?;
-        if let Some(w) = &mut writer {
+        if let Some(w) = &mut sink {
             let t_start_s = t;
             for s in env.trace() {
-                w.low_level(&low_level(s))?;
+                w.low_level(s)?;
                 t = s.t_s;
             }
             w.high_level(&HighLevel {
@@ -387,9 +443,6 @@ fn run_episode<W: std::io::Write + std::io::Seek>(
         steps += 1;
         max_force = max_force.max(info.max_force);
         if info.terminated || info.truncated {
-            if let Some(w) = writer {
-                w.finish()?;
-            }
             return Ok(Episode {
                 outcome: info.outcome,
                 max_force,
@@ -400,39 +453,55 @@ fn run_episode<W: std::io::Write + std::io::Seek>(
     }
 }
 
-fn report(
-    name: &str,
-    policy: &str,
-    args: &EvalArgs,
-    episodes: &[Episode],
-    wall_s: f64,
-) -> serde_json::Value {
-    let successes: Vec<&Episode> = episodes
-        .iter()
-        .filter(|e| e.outcome == Outcome::Success)
-        .collect();
-    let forces: Vec<f64> = episodes.iter().map(|e| e.max_force).collect();
-    let steps: Vec<f64> = successes.iter().map(|e| e.steps as f64).collect();
-    let count = |o: Outcome| episodes.iter().filter(|e| e.outcome == o).count();
-    let (fm, fs) = mean_std(&forces).unwrap_or((f64::NAN, f64::NAN));
-    let steps_stats = mean_std(&steps);
-    serde_json::json!({
-        "policy": policy,
-        "scenario": name,
-        "trials": episodes.len(),
-        "successes": successes.len(),
-        "max_force_mean": fm,
-        "max_force_std": fs,
-        "steps_mean": steps_stats.map(|s| s.0),
-        "steps_std": steps_stats.map(|s| s.1),
-        "outcomes": {
-            "success": count(Outcome::Success),
-            "force_limit": count(Outcome::ForceLimit),
-            "chain_violated": count(Outcome::ChainViolated),
-            "unreachable": count(Outcome::Unreachable),
-            "time_limit": count(Outcome::TimeLimit),
-        },
-        "first_seed": args.seed,
-        "wall_s": wall_s,
-    })
+/// Outcome counts of a set of episodes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub(crate) struct Outcomes {
+    pub success: usize,
+    pub force_limit: usize,
+    pub chain_violated: usize,
+    pub unreachable: usize,
+    pub time_limit: usize,
+}
+
+/// What `lac eval` reports of a set of episodes: successes, the maximum contact force over all
+/// of them and the assembly steps of the successful ones, mean and population std.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub(crate) struct Summary {
+    pub trials: usize,
+    pub successes: usize,
+    pub max_force_mean: f64,
+    pub max_force_std: f64,
+    pub steps_mean: Option<f64>,
+    pub steps_std: Option<f64>,
+    pub outcomes: Outcomes,
+}
+
+impl Summary {
+    /// The summary of `episodes` (NaN forces for none).
+    pub(crate) fn of(episodes: &[Episode]) -> Self {
+        let forces: Vec<f64> = episodes.iter().map(|e| e.max_force).collect();
+        let steps: Vec<f64> = episodes
+            .iter()
+            .filter(|e| e.outcome == Outcome::Success)
+            .map(|e| e.steps as f64)
+            .collect();
+        let count = |o: Outcome| episodes.iter().filter(|e| e.outcome == o).count();
+        let (fm, fs) = mean_std(&forces).unwrap_or((f64::NAN, f64::NAN));
+        let steps_stats = mean_std(&steps);
+        Summary {
+            trials: episodes.len(),
+            successes: count(Outcome::Success),
+            max_force_mean: fm,
+            max_force_std: fs,
+            steps_mean: steps_stats.map(|s| s.0),
+            steps_std: steps_stats.map(|s| s.1),
+            outcomes: Outcomes {
+                success: count(Outcome::Success),
+                force_limit: count(Outcome::ForceLimit),
+                chain_violated: count(Outcome::ChainViolated),
+                unreachable: count(Outcome::Unreachable),
+                time_limit: count(Outcome::TimeLimit),
+            },
+        }
+    }
 }

@@ -1,8 +1,7 @@
 //! The `lac` command: one thin binary over the LAC crates.
 //!
 //! `main` runs [`run`] and turns its outcome into an exit code: 0 on success, 1 on an error
-//! (printed as `error: ...`), 2 for a subcommand that is not built yet, 3 for a replay that
-//! differs from its recording.
+//! (printed as `error: ...`), 3 for a replay that differs from its recording.
 
 mod bench;
 mod bench_bridge;
@@ -18,6 +17,7 @@ mod logging;
 mod plot;
 mod priority;
 mod replay;
+mod report;
 mod train;
 mod ur_sim;
 
@@ -27,7 +27,7 @@ use std::process::ExitCode;
 use anyhow::{Context, Result};
 use clap::Parser;
 
-use cli::{Cli, Command, ConfigCommand, Pending};
+use cli::{Cli, Command, ConfigCommand};
 
 fn main() -> ExitCode {
     match run() {
@@ -45,15 +45,13 @@ fn run() -> Result<ExitCode> {
     logging::init(cli.verbose);
     match cli.command {
         Command::Config(command) => config(command, cli.config.as_deref()),
-        // Where each subcommand still to come will be built. An issue that builds one replaces
-        // its arm here with the real call.
         Command::Train(args) => train::run(&args, cli.config.as_deref()),
         Command::Learner(args) => distributed::learner(&args, cli.config.as_deref()),
         Command::Actor(args) => distributed::actor(&args, cli.config.as_deref()),
         Command::Dashboard(args) => dashboard::run(&args),
         Command::Eval(args) => eval::run(&args, cli.config.as_deref()),
         Command::Plot(args) => plot::run(&args),
-        Command::Report(p) => not_built("report", "issue 6: recordings and reports", p),
+        Command::Report(args) => report::run(&args, cli.config.as_deref()),
         Command::Replay(args) => replay::run(&args),
         Command::Bench(args) => bench::run(&args, cli.config.as_deref()),
         Command::Bridge(args) => bridge::run(&args, cli.config.as_deref()),
@@ -93,11 +91,4 @@ pub(crate) fn print(line: std::fmt::Arguments<'_>) -> Result<()> {
         Err(err) if err.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),
         written => written.context("cannot write to stdout"),
     }
-}
-
-/// Says on one line that `lac <name>` is not built yet and where it will be, and exits with 2.
-pub(crate) fn not_built(name: &str, plan: &str, pending: Pending) -> Result<ExitCode> {
-    tracing::debug!(args = ?pending.args, "arguments given to `lac {name}`, unused");
-    eprintln!("error: `lac {name}` is not built yet ({plan})");
-    Ok(ExitCode::from(2))
 }

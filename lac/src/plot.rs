@@ -171,7 +171,26 @@ pub(crate) fn band(series: &[Series]) -> Vec<BandPoint> {
         .collect()
 }
 
-/// A line chart: a title, axis labels, the lines, and optionally a mean line with its band.
+/// A mean line with its ± std band.
+pub(crate) struct Band<'a> {
+    /// The legend's label.
+    pub label: &'a str,
+    /// The points.
+    pub points: &'a [BandPoint],
+    /// Its colour: the `i`-th of the palette, or black for `None` (the mean over coloured runs).
+    pub colour: Option<usize>,
+}
+
+/// How the x axis's ticks read.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum XTicks {
+    /// Thousands: `50k` (environment steps).
+    Thousands,
+    /// Whole numbers (high-level steps).
+    Plain,
+}
+
+/// A line chart: a title, axis labels, the lines, and mean lines with their bands.
 pub(crate) struct Chart<'a> {
     /// Caption above the plot.
     pub title: &'a str,
@@ -181,8 +200,10 @@ pub(crate) struct Chart<'a> {
     pub y_label: &'a str,
     /// One line each.
     pub series: &'a [Series],
-    /// The mean ± std band, drawn under the lines, with its legend label.
-    pub band: Option<(&'a str, &'a [BandPoint])>,
+    /// Mean ± std bands, drawn under the lines.
+    pub bands: &'a [Band<'a>],
+    /// How the x ticks read.
+    pub x_ticks: XTicks,
     /// The y range; `None` fits the data.
     pub y_range: Option<(f64, f64)>,
 }
@@ -225,10 +246,23 @@ where
 {
     let err = |e: DrawingAreaErrorKind<DB::ErrorType>| anyhow!("{e}");
     root.fill(&WHITE).map_err(err)?;
-    let xs = c.series.iter().flat_map(|s| s.points.iter().map(|p| p.0));
-    let x_max = xs.fold(0.0f64, f64::max).max(1.0);
+    let band_points = c.bands.iter().flat_map(|b| b.points.iter());
+    let xs = c
+        .series
+        .iter()
+        .flat_map(|s| s.points.iter().map(|p| p.0))
+        .chain(band_points.clone().map(|b| b.x));
+    let x_max = xs.fold(0.0f64, f64::max).max(match c.x_ticks {
+        XTicks::Thousands => 1.0,
+        XTicks::Plain => 1.0,
+    });
     let (y_min, y_max) = c.y_range.unwrap_or_else(|| {
-        let ys = c.series.iter().flat_map(|s| s.points.iter().map(|p| p.1));
+        let ys = c
+            .series
+            .iter()
+            .flat_map(|s| s.points.iter().map(|p| p.1))
+            .chain(band_points.clone().map(|b| b.mean - b.std))
+            .chain(band_points.map(|b| b.mean + b.std));
         let (lo, hi) = ys.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), y| {
             (lo.min(y), hi.max(y))
         });
@@ -248,31 +282,38 @@ where
         .y_desc(c.y_label)
         .label_style(("sans-serif", 14))
         .axis_desc_style(("sans-serif", 16))
-        .x_label_formatter(&|x| format!("{:.0}k", x / 1000.0))
+        .x_label_formatter(&|x| match c.x_ticks {
+            XTicks::Thousands => format!("{:.0}k", x / 1000.0),
+            XTicks::Plain => format!("{x:.0}"),
+        })
         .y_label_formatter(&|y| format!("{y:.0}"))
         .light_line_style(RGBColor(240, 240, 240))
         .draw()
         .map_err(err)?;
-    if let Some((label, band)) = c.band {
-        let upper = band.iter().map(|b| (b.x, (b.mean + b.std).min(y_max)));
-        let lower = band
+    for b in c.bands {
+        let colour = b.colour.map_or(BLACK, |i| PALETTE[i % PALETTE.len()]);
+        let upper = b.points.iter().map(|p| (p.x, (p.mean + p.std).min(y_max)));
+        let lower = b
+            .points
             .iter()
             .rev()
-            .map(|b| (b.x, (b.mean - b.std).max(y_min)));
+            .map(|p| (p.x, (p.mean - p.std).max(y_min)));
         chart
             .draw_series(std::iter::once(Polygon::new(
                 upper.chain(lower).collect::<Vec<_>>(),
-                BLACK.mix(0.12).filled(),
+                colour.mix(0.15).filled(),
             )))
             .map_err(err)?;
         chart
             .draw_series(LineSeries::new(
-                band.iter().map(|b| (b.x, b.mean)),
-                BLACK.stroke_width(3),
+                b.points.iter().map(|p| (p.x, p.mean)),
+                colour.stroke_width(3),
             ))
             .map_err(err)?
-            .label(label)
-            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], BLACK.stroke_width(3)));
+            .label(b.label)
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 24, y)], colour.stroke_width(3))
+            });
     }
     for (i, s) in c.series.iter().enumerate() {
         let colour = PALETTE[i % PALETTE.len()];
@@ -286,9 +327,12 @@ where
             .legend(move |(x, y)| {
                 PathElement::new(vec![(x, y), (x + 24, y)], colour.stroke_width(2))
             });
-        chart
-            .draw_series(s.points.iter().map(|&p| Circle::new(p, 3, colour.filled())))
-            .map_err(err)?;
+        // Markers for evaluations; a dense trace is a line alone.
+        if s.points.len() <= 100 {
+            chart
+                .draw_series(s.points.iter().map(|&p| Circle::new(p, 3, colour.filled())))
+                .map_err(err)?;
+        }
     }
     chart
         .configure_series_labels()
@@ -333,12 +377,18 @@ pub fn run(args: &PlotArgs) -> Result<std::process::ExitCode> {
         .clone()
         .unwrap_or_else(|| format!("{} over {} run(s)", args.metric.axis(), args.runs.len()));
     let band_label = format!("mean ± std ({} runs)", series.len());
+    let mean = [Band {
+        label: &band_label,
+        points: &band,
+        colour: None,
+    }];
     let chart = Chart {
         title: &title,
         x_label: "environment steps",
         y_label: args.metric.axis(),
         series: &series,
-        band: (series.len() > 1).then_some((band_label.as_str(), band.as_slice())),
+        bands: if series.len() > 1 { &mean } else { &[] },
+        x_ticks: XTicks::Thousands,
         y_range,
     };
     let [png, svg] = write_chart(&args.out, &chart)?;
@@ -353,7 +403,7 @@ pub fn run(args: &PlotArgs) -> Result<std::process::ExitCode> {
 
 /// Refuses runs whose k-th evaluations lie more than half an evaluation interval apart: they
 /// were evaluated on different schedules and the band would mix different points of training.
-fn check_aligned(series: &[Series], band: &[BandPoint]) -> Result<()> {
+pub(crate) fn check_aligned(series: &[Series], band: &[BandPoint]) -> Result<()> {
     for (k, b) in band.iter().enumerate().skip(1) {
         let half = 0.5 * (b.x - band[k - 1].x);
         for s in series {
@@ -454,7 +504,8 @@ mod tests {
                 x_label: "environment steps",
                 y_label: "evaluation success (%)",
                 series: &[series("a", &[0.0, 100.0])],
-                band: None,
+                bands: &[],
+                x_ticks: XTicks::Thousands,
                 y_range: Some((0.0, 102.0)),
             },
         )

@@ -1,0 +1,1408 @@
+//! `lac report`: the paper's experiments (section V) on the checkpoints `lac train` wrote, as
+//! `report.md` (the paper's tables with its own numbers beside ours, and which of its claims
+//! hold here), `report.json` (every figure of every table, per seed) and PNG/SVG figures.
+//!
+//! The five algorithms are the paper's, each the config of that name beside the config `lac`
+//! was given (`configs/lac.toml`, `td3.toml`, `sac.toml`, `lac-fixed-imp.toml`,
+//! `lac-no-lstm.toml`). A run of one is a directory `<runs>/<run.name>/seed-<N>/` as `lac train`
+//! writes it: its `curve.csv` feeds the training curves, its `learner.safetensors` the
+//! evaluations (nominal, hole error, the four materials: `lac eval`'s scenarios and seeds). An
+//! algorithm without runs is reported as not trained, never left out silently.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::Instant;
+
+use actor::env::{EnvParams, LowLevelSample, PegInHoleEnv};
+use anyhow::{Context, Result, bail};
+use lac_record::HighLevel;
+use lac_wire::config::Config;
+use serde::Serialize;
+
+use crate::cli::{EvalScenario, ReportArgs};
+use crate::eval::{self, Agent, Episode, Plan, Sink, Summary};
+use crate::plot::{self, Band, BandPoint, Chart, EvalRow, Series, XTicks};
+
+/// The paper's five algorithms (section V.A) in its order, and their configs.
+const ALGORITHMS: [(&str, &str); 5] = [
+    ("LAC", "lac.toml"),
+    ("TD3", "td3.toml"),
+    ("SAC", "sac.toml"),
+    ("LAC w/ fixed Imp", "lac-fixed-imp.toml"),
+    ("LAC w/o LSTM", "lac-no-lstm.toml"),
+];
+
+/// The algorithms the paper tests for generalisation (V.B): LAC and its two ablations.
+const GENERALISATION: [&str; 3] = ["LAC", "LAC w/ fixed Imp", "LAC w/o LSTM"];
+
+/// The paper's hole-error successes of 20 (V.B, first scenario).
+fn paper_hole_successes(algorithm: &str) -> Option<u32> {
+    match algorithm {
+        "LAC" => Some(18),
+        "LAC w/ fixed Imp" => Some(13),
+        "LAC w/o LSTM" => Some(14),
+        _ => None,
+    }
+}
+
+/// The paper's Tables II (max contact force, N) and III (assembly steps; `None`: did not
+/// complete), by material name as `configs/lac.toml` names them.
+fn paper_material(algorithm: &str, material: &str) -> Option<(f64, Option<f64>)> {
+    let column = ["kl_bl", "kl_bs", "ks_bl", "ks_bs"]
+        .iter()
+        .position(|m| *m == material)?;
+    let (force, steps): ([f64; 4], [Option<f64>; 4]) = match algorithm {
+        "LAC" => (
+            [12.776, 5.454, 13.668, 3.260],
+            [Some(124.0), Some(128.0), Some(127.0), Some(123.0)],
+        ),
+        "LAC w/ fixed Imp" => (
+            [27.366, 21.812, 13.962, 8.815],
+            [None, None, Some(201.0), Some(127.0)],
+        ),
+        "LAC w/o LSTM" => (
+            [14.447, 7.063, 14.620, 7.597],
+            [Some(142.0), Some(138.0), Some(147.0), Some(130.0)],
+        ),
+        _ => return None,
+    };
+    Some((force[column], steps[column]))
+}
+
+/// One training run of an algorithm.
+#[derive(Debug, Clone, Serialize)]
+struct Run {
+    seed: u64,
+    dir: PathBuf,
+    /// Its evaluation curve, when it has a `curve.csv`.
+    #[serde(skip)]
+    curve: Option<Vec<EvalRow>>,
+    /// Its checkpoint, when it has one.
+    checkpoint: Option<PathBuf>,
+    /// Environment steps and wall-clock seconds at the curve's last row.
+    env_steps: Option<f64>,
+    wall_s: Option<f64>,
+}
+
+/// One scenario's evaluations of an algorithm: pooled over its checkpoints, and per seed.
+#[derive(Debug, Clone, Serialize)]
+struct ScenarioResult {
+    scenario: String,
+    pooled: Summary,
+    per_seed: Vec<(u64, Summary)>,
+}
+
+/// Everything the report says of one algorithm.
+#[derive(Debug, Clone, Serialize)]
+struct AlgorithmResult {
+    name: &'static str,
+    config: PathBuf,
+    run_name: String,
+    runs: Vec<Run>,
+    scenarios: Vec<ScenarioResult>,
+    /// The mean ± std of the evaluation return over its curves, by evaluation index.
+    #[serde(skip)]
+    return_band: Vec<BandPoint>,
+    #[serde(skip)]
+    success_band: Vec<BandPoint>,
+}
+
+impl AlgorithmResult {
+    fn scenario(&self, name: &str) -> Option<&Summary> {
+        self.scenarios
+            .iter()
+            .find(|s| s.scenario == name)
+            .map(|s| &s.pooled)
+    }
+
+    fn evaluated(&self) -> bool {
+        !self.scenarios.is_empty()
+    }
+}
+
+/// The nominal episode traced for the depth and force figures.
+struct Trace {
+    algorithm: &'static str,
+    checkpoint: PathBuf,
+    seed: u64,
+    episode: Episode,
+    /// Per low-level sample: high-level step (fractional), depth (m), F_env (N).
+    samples: Vec<(f64, f64, [f64; 3])>,
+    /// The high-level step at which the peg first touched anything (|F_env| above 1 N).
+    first_contact: Option<f64>,
+}
+
+/// A sink that keeps depth and contact force of every low-level sample.
+struct TraceSink {
+    high_level_hz: f64,
+    samples: Vec<(f64, f64, [f64; 3])>,
+}
+
+impl Sink for TraceSink {
+    fn low_level(&mut self, s: &LowLevelSample) -> Result<()> {
+        let f = s.f_env.force;
+        self.samples
+            .push((s.t_s * self.high_level_hz, s.depth, [f.x, f.y, f.z]));
+        Ok(())
+    }
+
+    fn high_level(&mut self, _: &HighLevel<'_>) -> Result<()> {
+        Ok(())
+    }
+}
+
+/// Runs `lac report`.
+pub fn run(args: &ReportArgs, config: Option<&Path>) -> Result<ExitCode> {
+    let started = Instant::now();
+    if args.episodes == 0 {
+        bail!("--episodes must be at least 1");
+    }
+    let base = crate::config_file::locate(config)?;
+    let config_dir = base.parent().unwrap_or(Path::new(".")).to_owned();
+    let plan_of = |first_seed| Plan {
+        episodes: args.episodes,
+        first_seed,
+        threads: args.threads.unwrap_or_else(eval::all_cores),
+    };
+    let mut results = Vec::new();
+    let mut trace = None;
+    for (name, file) in ALGORITHMS {
+        let path = config_dir.join(file);
+        let cfg = lac_wire::config::load(&path)
+            .with_context(|| format!("the config of {name}, {}", path.display()))?;
+        let runs = find_runs(&args.runs.join(&cfg.run.name))?;
+        let curves: Vec<&Vec<EvalRow>> = runs.iter().filter_map(|r| r.curve.as_ref()).collect();
+        let band_of = |metric: crate::cli::PlotMetric| -> Result<Vec<BandPoint>> {
+            let series: Vec<Series> = curves
+                .iter()
+                .zip(runs.iter().filter(|r| r.curve.is_some()))
+                .map(|(c, r)| Series {
+                    label: format!("seed {}", r.seed),
+                    points: c
+                        .iter()
+                        .map(|row| (row.env_steps, row.value(metric)))
+                        .collect(),
+                })
+                .collect();
+            let band = plot::band(&series);
+            plot::check_aligned(&series, &band).with_context(|| format!("{name}'s curves"))?;
+            Ok(band)
+        };
+        let return_band = band_of(crate::cli::PlotMetric::Return)?;
+        let success_band = band_of(crate::cli::PlotMetric::Success)?;
+        let mut scenarios = Vec::new();
+        for kind in [
+            EvalScenario::Nominal,
+            EvalScenario::HoleError,
+            EvalScenario::Materials,
+        ] {
+            for (scenario_name, scenario) in eval::scenarios(&cfg, kind) {
+                let params = EnvParams::from_config(&cfg, scenario);
+                let mut pooled = Vec::new();
+                let mut per_seed = Vec::new();
+                for run in &runs {
+                    let Some(checkpoint) = &run.checkpoint else {
+                        continue;
+                    };
+                    let agent = Agent::trained(checkpoint)?;
+                    agent
+                        .check_fits(&params)
+                        .with_context(|| format!("{} under {}", checkpoint.display(), file))?;
+                    let label = format!("{name} seed {} {scenario_name}", run.seed);
+                    let episodes =
+                        eval::run_episodes(&params, &agent, plan_of(args.seed), &label, None)?;
+                    per_seed.push((run.seed, Summary::of(&episodes)));
+                    pooled.extend(episodes);
+                    if trace.is_none() && kind == EvalScenario::Nominal {
+                        trace = Some(traced(&cfg, &params, agent, name, checkpoint, args.seed)?);
+                    }
+                }
+                if !per_seed.is_empty() {
+                    scenarios.push(ScenarioResult {
+                        scenario: scenario_name,
+                        pooled: Summary::of(&pooled),
+                        per_seed,
+                    });
+                }
+            }
+        }
+        results.push(AlgorithmResult {
+            name,
+            config: path,
+            run_name: cfg.run.name.clone(),
+            runs,
+            scenarios,
+            return_band,
+            success_band,
+        });
+    }
+    if results.iter().all(|a| a.runs.is_empty()) {
+        bail!(
+            "no runs under {}: train with `lac train` (runs/<run.name>/seed-<N>/) or pass --runs DIR",
+            args.runs.display()
+        );
+    }
+    let figures = args.out.join("figures");
+    let mut written = write_figures(&figures, &results, trace.as_ref())?;
+    let base_cfg = lac_wire::config::load(&base)?;
+    let claims = claims(&results, &base_cfg);
+    let md = args.out.join("report.md");
+    let text = markdown(&Page {
+        args,
+        results: &results,
+        trace: trace.as_ref(),
+        claims: &claims,
+        cfg: &base_cfg,
+        wall_s: started.elapsed().as_secs_f64(),
+    });
+    std::fs::write(&md, text).with_context(|| format!("cannot write {}", md.display()))?;
+    let json = args.out.join("report.json");
+    let value = serde_json::json!({
+        "git_commit": env!("LAC_GIT_COMMIT"),
+        "episodes": args.episodes,
+        "first_seed": args.seed,
+        "algorithms": results,
+        "claims": claims,
+    });
+    std::fs::write(&json, serde_json::to_string_pretty(&value)? + "\n")
+        .with_context(|| format!("cannot write {}", json.display()))?;
+    written.extend([md, json]);
+    for path in written {
+        crate::print(format_args!("wrote {}", path.display()))?;
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// The runs in `dir`: its `seed-<N>` folders in seed order, each with what it holds. A missing
+/// `dir` is no runs.
+fn find_runs(dir: &Path) -> Result<Vec<Run>> {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return Ok(Vec::new());
+    };
+    let mut runs = Vec::new();
+    for entry in entries {
+        let entry = entry.with_context(|| format!("cannot list {}", dir.display()))?;
+        let name = entry.file_name().to_string_lossy().into_owned();
+        let Some(seed) = name
+            .strip_prefix("seed-")
+            .and_then(|s| s.parse::<u64>().ok())
+        else {
+            continue;
+        };
+        let path = entry.path();
+        let curve = if path.join("curve.csv").is_file() {
+            Some(plot::read_curve(&path)?)
+        } else {
+            None
+        };
+        let checkpoint = Some(path.join("learner.safetensors")).filter(|c| c.is_file());
+        if curve.is_none() && checkpoint.is_none() {
+            continue;
+        }
+        let last = curve.as_ref().and_then(|c| c.last().copied());
+        runs.push(Run {
+            seed,
+            dir: path,
+            curve,
+            checkpoint,
+            env_steps: last.map(|r| r.env_steps),
+            wall_s: last.map(|r| r.wall_s),
+        });
+    }
+    runs.sort_by_key(|r| r.seed);
+    Ok(runs)
+}
+
+/// The first nominal episode of `agent`, traced.
+fn traced(
+    cfg: &Config,
+    params: &EnvParams,
+    mut agent: Agent,
+    algorithm: &'static str,
+    checkpoint: &Path,
+    seed: u64,
+) -> Result<Trace> {
+    let mut env = PegInHoleEnv::new(params.clone());
+    env.set_tracing(true);
+    let mut sink = TraceSink {
+        high_level_hz: f64::from(cfg.task.high_level_hz),
+        samples: Vec::new(),
+    };
+    let episode = eval::run_episode(&mut env, &mut agent, seed, Some(&mut sink))?;
+    let first_contact = sink
+        .samples
+        .iter()
+        .find(|s| s.2.iter().map(|f| f * f).sum::<f64>().sqrt() > 1.0)
+        .map(|s| s.0);
+    Ok(Trace {
+        algorithm,
+        checkpoint: checkpoint.to_owned(),
+        seed,
+        episode,
+        samples: sink.samples,
+        first_contact,
+    })
+}
+
+/// The training curves (the paper's Fig. 6, return and success) and the traced nominal
+/// episode's depth and contact force (Figs. 7 and 8); the paths written.
+fn write_figures(
+    dir: &Path,
+    results: &[AlgorithmResult],
+    trace: Option<&Trace>,
+) -> Result<Vec<PathBuf>> {
+    let mut written = Vec::new();
+    let labels: Vec<String> = results
+        .iter()
+        .map(|a| {
+            let n = a.runs.iter().filter(|r| r.curve.is_some()).count();
+            format!("{} ({n} seed{})", a.name, if n == 1 { "" } else { "s" })
+        })
+        .collect();
+    for (stem, title, axis, success) in [
+        (
+            "training-return",
+            "Mean evaluation return during training (mean ± std over seeds)",
+            "mean evaluation return",
+            false,
+        ),
+        (
+            "training-success",
+            "Evaluation success during training (mean ± std over seeds)",
+            "evaluation success (%)",
+            true,
+        ),
+    ] {
+        let bands: Vec<Band<'_>> = results
+            .iter()
+            .enumerate()
+            .filter(|(_, a)| !a.return_band.is_empty())
+            .map(|(i, a)| Band {
+                label: &labels[i],
+                points: if success {
+                    &a.success_band
+                } else {
+                    &a.return_band
+                },
+                colour: Some(i),
+            })
+            .collect();
+        if bands.is_empty() {
+            continue;
+        }
+        let chart = Chart {
+            title,
+            x_label: "environment steps",
+            y_label: axis,
+            series: &[],
+            bands: &bands,
+            x_ticks: XTicks::Thousands,
+            y_range: success.then_some((0.0, 102.0)),
+        };
+        written.extend(plot::write_chart(&dir.join(stem), &chart)?);
+    }
+    if let Some(t) = trace {
+        let depth = [Series {
+            label: "insertion depth".into(),
+            points: t.samples.iter().map(|s| (s.0, 1e3 * s.1)).collect(),
+        }];
+        let title = format!(
+            "{}: insertion depth, nominal episode {}",
+            t.algorithm, t.seed
+        );
+        written.extend(plot::write_chart(
+            &dir.join("nominal-depth"),
+            &Chart {
+                title: &title,
+                x_label: "high-level step",
+                y_label: "insertion depth (mm)",
+                series: &depth,
+                bands: &[],
+                x_ticks: XTicks::Plain,
+                y_range: None,
+            },
+        )?);
+        let forces: Vec<Series> = ["x", "y", "z"]
+            .iter()
+            .enumerate()
+            .map(|(k, axis)| Series {
+                label: format!("F_env {axis}"),
+                points: t.samples.iter().map(|s| (s.0, s.2[k])).collect(),
+            })
+            .collect();
+        let title = format!("{}: contact force, nominal episode {}", t.algorithm, t.seed);
+        written.extend(plot::write_chart(
+            &dir.join("nominal-force"),
+            &Chart {
+                title: &title,
+                x_label: "high-level step",
+                y_label: "contact force F_env (N)",
+                series: &forces,
+                bands: &[],
+                x_ticks: XTicks::Plain,
+                y_range: None,
+            },
+        )?);
+    }
+    Ok(written)
+}
+
+/// Whether one of the paper's claims holds here.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(rename_all = "snake_case")]
+enum Verdict {
+    Holds,
+    DoesNotHold,
+    /// Not tested: what is missing.
+    Untested(String),
+}
+
+/// One of the paper's claims (or the issue's targets) checked against our numbers.
+#[derive(Debug, Clone, Serialize)]
+struct Claim {
+    /// Where it is from.
+    section: &'static str,
+    /// The claim, as the paper makes it.
+    claim: String,
+    /// Our numbers behind the verdict.
+    ours: String,
+    verdict: Verdict,
+}
+
+/// The mean of a band's last `n` points (the converged value of a curve).
+fn tail_mean(band: &[BandPoint], n: usize) -> Option<f64> {
+    let tail = &band[band.len().saturating_sub(n)..];
+    (!tail.is_empty()).then(|| tail.iter().map(|b| b.mean).sum::<f64>() / tail.len() as f64)
+}
+
+/// How much a band's mean moves from one evaluation to the next over its second half: the mean
+/// absolute difference.
+fn fluctuation(band: &[BandPoint]) -> Option<f64> {
+    let half = &band[band.len() / 2..];
+    (half.len() >= 2).then(|| {
+        half.windows(2)
+            .map(|w| (w[1].mean - w[0].mean).abs())
+            .sum::<f64>()
+            / (half.len() - 1) as f64
+    })
+}
+
+/// The mean of a band's first quarter (at least one point): how fast it rises.
+fn early_mean(band: &[BandPoint]) -> Option<f64> {
+    let head = &band[..band.len().div_ceil(4)];
+    (!head.is_empty()).then(|| head.iter().map(|b| b.mean).sum::<f64>() / head.len() as f64)
+}
+
+/// A verdict from a condition.
+fn verdict(holds: bool) -> Verdict {
+    if holds {
+        Verdict::Holds
+    } else {
+        Verdict::DoesNotHold
+    }
+}
+
+/// Success rate of a summary.
+fn rate(s: &Summary) -> f64 {
+    s.successes as f64 / s.trials.max(1) as f64
+}
+
+/// The paper's claims about the training curves and the tests, each with our verdict.
+fn claims(results: &[AlgorithmResult], cfg: &Config) -> Vec<Claim> {
+    let by = |name: &str| results.iter().find(|a| a.name == name);
+    let lac = by("LAC");
+    let trained: Vec<&AlgorithmResult> = results
+        .iter()
+        .filter(|a| !a.return_band.is_empty())
+        .collect();
+    let curve_missing = |names: &[&str]| -> Option<String> {
+        let missing: Vec<&str> = names
+            .iter()
+            .copied()
+            .filter(|n| by(n).is_none_or(|a| a.return_band.is_empty()))
+            .collect();
+        (!missing.is_empty()).then(|| format!("no training curve of {}", missing.join(", ")))
+    };
+    let eval_missing = |names: &[&str]| -> Option<String> {
+        let missing: Vec<&str> = names
+            .iter()
+            .copied()
+            .filter(|n| by(n).is_none_or(|a| !a.evaluated()))
+            .collect();
+        (!missing.is_empty()).then(|| format!("no checkpoint of {}", missing.join(", ")))
+    };
+    let mut out = Vec::new();
+    let mut push = |section, claim: &str, ours: String, v: Verdict| {
+        out.push(Claim {
+            section,
+            claim: claim.to_owned(),
+            ours,
+            verdict: v,
+        });
+    };
+
+    // Training (paper Fig. 6): final values are the mean of the last 5 evaluations' band.
+    let finals: Vec<String> = trained
+        .iter()
+        .map(|a| {
+            format!(
+                "{} {:.1}",
+                a.name,
+                tail_mean(&a.return_band, 5).unwrap_or(f64::NAN)
+            )
+        })
+        .collect();
+    let all = ALGORITHMS.map(|a| a.0);
+    let (ours, v) = match (lac, curve_missing(&["LAC"])) {
+        (Some(l), None) => {
+            let best = tail_mean(&l.return_band, 5).unwrap_or(f64::NAN);
+            let others: Vec<&&AlgorithmResult> =
+                trained.iter().filter(|a| a.name != "LAC").collect();
+            let v = if others.is_empty() {
+                Verdict::Untested("no other algorithm's curve".into())
+            } else {
+                verdict(
+                    others
+                        .iter()
+                        .all(|a| tail_mean(&a.return_band, 5).is_some_and(|f| f < best)),
+                )
+            };
+            let v = match (&v, curve_missing(&all)) {
+                (Verdict::Holds, Some(m)) => Verdict::Untested(format!("holds so far; {m}")),
+                _ => v,
+            };
+            (
+                format!(
+                    "return, mean of the last 5 evaluations: {}",
+                    finals.join(", ")
+                ),
+                v,
+            )
+        }
+        (_, m) => (String::new(), Verdict::Untested(m.unwrap_or_default())),
+    };
+    push(
+        "V.A, Fig. 6",
+        "LAC converges to the largest reward of the five algorithms.",
+        ours,
+        v,
+    );
+    let (ours, v) = match curve_missing(&GENERALISATION) {
+        Some(m) => (String::new(), Verdict::Untested(m)),
+        None => {
+            let f: Vec<(&str, f64)> = GENERALISATION
+                .iter()
+                .map(|n| {
+                    (
+                        *n,
+                        by(n)
+                            .and_then(|a| fluctuation(&a.return_band))
+                            .unwrap_or(f64::NAN),
+                    )
+                })
+                .collect();
+            (
+                format!(
+                    "mean change of the return between evaluations over the second half: {}",
+                    f.iter()
+                        .map(|(n, x)| format!("{n} {x:.1}"))
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                ),
+                verdict(f[1..].iter().all(|x| x.1 > f[0].1)),
+            )
+        }
+    };
+    push(
+        "V.A, Fig. 6",
+        "LAC's reward is more stable than the ablations' (theirs fluctuate violently).",
+        ours,
+        v,
+    );
+    let (ours, v) = match curve_missing(&["LAC", "LAC w/ fixed Imp", "LAC w/o LSTM"]) {
+        Some(m) => (String::new(), Verdict::Untested(m)),
+        None => {
+            let e: Vec<(&str, f64)> = GENERALISATION
+                .iter()
+                .map(|n| {
+                    (
+                        *n,
+                        by(n)
+                            .and_then(|a| early_mean(&a.return_band))
+                            .unwrap_or(f64::NAN),
+                    )
+                })
+                .collect();
+            (
+                format!(
+                    "mean return over the first quarter of training: {}",
+                    e.iter()
+                        .map(|(n, x)| format!("{n} {x:.1}"))
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                ),
+                verdict(e[1..].iter().all(|x| x.1 > e[0].1)),
+            )
+        }
+    };
+    push(
+        "V.A, Fig. 6",
+        "The two ablations' rewards rise faster than LAC's at first.",
+        ours,
+        v,
+    );
+    let (ours, v) = match curve_missing(&["LAC", "TD3"]) {
+        Some(m) => (String::new(), Verdict::Untested(m)),
+        None => {
+            let l = tail_mean(&lac.expect("LAC has a curve").return_band, 5).unwrap_or(f64::NAN);
+            let t = by("TD3")
+                .and_then(|a| tail_mean(&a.return_band, 5))
+                .unwrap_or(f64::NAN);
+            (
+                format!("final return TD3 {t:.1}, LAC {l:.1}"),
+                verdict(t < l),
+            )
+        }
+    };
+    push("V.A, Fig. 6", "TD3's reward stays low.", ours, v);
+    let (ours, v) = match curve_missing(&["LAC", "SAC"]) {
+        Some(m) => (String::new(), Verdict::Untested(m)),
+        None => {
+            let band = &by("SAC").expect("SAC has a curve").return_band;
+            let peak = band
+                .iter()
+                .map(|b| b.mean)
+                .fold(f64::NEG_INFINITY, f64::max);
+            let low = band.iter().map(|b| b.mean).fold(f64::INFINITY, f64::min);
+            let last = tail_mean(band, 5).unwrap_or(f64::NAN);
+            let l = tail_mean(&lac.expect("LAC has a curve").return_band, 5).unwrap_or(f64::NAN);
+            (
+                format!("SAC peaks at {peak:.1}, ends at {last:.1} (LAC {l:.1})"),
+                verdict(last < l && peak - last > 0.2 * (peak - low).max(1e-9)),
+            )
+        }
+    };
+    push(
+        "V.A, Fig. 6",
+        "SAC without the outer impedance rises first, then declines and stays low.",
+        ours,
+        v,
+    );
+
+    // Nominal: the issue's floor, 20/20 (the paper's simulated test succeeds).
+    let (ours, v) = match lac.and_then(|a| a.scenario("nominal")) {
+        Some(s) => (
+            format!("{}/{}", s.successes, s.trials),
+            verdict(s.successes == s.trials),
+        ),
+        None => (
+            String::new(),
+            Verdict::Untested("no checkpoint of LAC".into()),
+        ),
+    };
+    push(
+        "V.A, Figs. 7-8",
+        "LAC inserts the peg in every nominal test (20/20).",
+        ours,
+        v,
+    );
+
+    // Hole error (V.B, first scenario).
+    let hole: Vec<(&str, Option<&Summary>)> = GENERALISATION
+        .iter()
+        .map(|n| (*n, by(n).and_then(|a| a.scenario("hole-error"))))
+        .collect();
+    let (ours, v) = match lac.and_then(|a| a.scenario("hole-error")) {
+        Some(s) => (
+            format!("{}/{}", s.successes, s.trials),
+            verdict(rate(s) >= 0.9),
+        ),
+        None => (
+            String::new(),
+            Verdict::Untested("no checkpoint of LAC".into()),
+        ),
+    };
+    push(
+        "V.B, hole error",
+        "LAC succeeds in at least 18 of 20 trials with a 1-5 mm hole-centre error.",
+        ours,
+        v,
+    );
+    let hole_ours = hole
+        .iter()
+        .filter_map(|(n, s)| {
+            s.map(|s| {
+                format!(
+                    "{n} {}/{} at {:.1} N",
+                    s.successes, s.trials, s.max_force_mean
+                )
+            })
+        })
+        .collect::<Vec<_>>()
+        .join(", ");
+    let (v_most, v_force) = match eval_missing(&GENERALISATION) {
+        Some(m) => (Verdict::Untested(m.clone()), Verdict::Untested(m)),
+        None => {
+            let s: Vec<&Summary> = hole.iter().map(|h| h.1.expect("evaluated")).collect();
+            (
+                verdict(s[1..].iter().all(|x| rate(s[0]) > rate(x))),
+                verdict(
+                    s[1..]
+                        .iter()
+                        .all(|x| s[0].max_force_mean < x.max_force_mean),
+                ),
+            )
+        }
+    };
+    push(
+        "V.B, hole error",
+        "LAC succeeds most often (paper: 18, w/o LSTM 14, w/ fixed Imp 13 of 20).",
+        hole_ours.clone(),
+        v_most,
+    );
+    push(
+        "V.B, hole error",
+        "LAC's maximum contact force is lower than the ablations'.",
+        hole_ours,
+        v_force,
+    );
+
+    // Materials (V.B, second scenario, Tables II and III).
+    let materials: Vec<String> = cfg
+        .sim
+        .materials
+        .iter()
+        .map(|m| format!("material:{}", m.name))
+        .collect();
+    let lac_materials: Option<Vec<&Summary>> = lac.and_then(|a| {
+        materials
+            .iter()
+            .map(|m| a.scenario(m))
+            .collect::<Option<Vec<_>>>()
+    });
+    let (ours, v_done, v_steps) = match &lac_materials {
+        Some(s) => {
+            let done = s.iter().all(|x| rate(x) >= 0.9);
+            let steps: Vec<f64> = s.iter().filter_map(|x| x.steps_mean).collect();
+            let spread = if steps.len() == s.len() && !steps.is_empty() {
+                let mean = steps.iter().sum::<f64>() / steps.len() as f64;
+                let (lo, hi) = steps
+                    .iter()
+                    .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), &x| {
+                        (l.min(x), h.max(x))
+                    });
+                Some((hi - lo) / mean)
+            } else {
+                None
+            };
+            (
+                format!(
+                    "successes {}; steps {}; spread (max - min) / mean {}",
+                    s.iter()
+                        .map(|x| format!("{}/{}", x.successes, x.trials))
+                        .collect::<Vec<_>>()
+                        .join(", "),
+                    steps
+                        .iter()
+                        .map(|x| format!("{x:.1}"))
+                        .collect::<Vec<_>>()
+                        .join(", "),
+                    spread.map_or("-".into(), |x| format!("{:.1} %", 100.0 * x))
+                ),
+                verdict(done),
+                verdict(spread.is_some_and(|x| x <= 0.10)),
+            )
+        }
+        None => {
+            let m = Verdict::Untested("no checkpoint of LAC".into());
+            (String::new(), m.clone(), m)
+        }
+    };
+    push(
+        "V.B, Tables II-III",
+        "LAC completes the assembly in all four material environments (here: at least 90 % of trials in each).",
+        ours.clone(),
+        v_done,
+    );
+    push(
+        "V.B, Table III",
+        "LAC's assembly steps stay stable across the materials (here: within 10 % of their mean).",
+        ours,
+        v_steps,
+    );
+    let (ours, v) = match eval_missing(&GENERALISATION) {
+        Some(m) => (String::new(), Verdict::Untested(m)),
+        None => {
+            let mut lowest = true;
+            let mut parts = Vec::new();
+            for m in &materials {
+                let f: Vec<f64> = GENERALISATION
+                    .iter()
+                    .map(|n| {
+                        by(n)
+                            .and_then(|a| a.scenario(m))
+                            .map_or(f64::NAN, |s| s.max_force_mean)
+                    })
+                    .collect();
+                lowest &= f[1..].iter().all(|x| f[0] < *x);
+                parts.push(format!(
+                    "{}: {}",
+                    m.trim_start_matches("material:"),
+                    f.iter()
+                        .map(|x| format!("{x:.1}"))
+                        .collect::<Vec<_>>()
+                        .join(" / ")
+                ));
+            }
+            (
+                format!(
+                    "max force N, LAC / w/ fixed Imp / w/o LSTM: {}",
+                    parts.join("; ")
+                ),
+                verdict(lowest),
+            )
+        }
+    };
+    push(
+        "V.B, Table II",
+        "LAC has the lowest maximum contact force in every material environment.",
+        ours,
+        v,
+    );
+    let stiff: Vec<&String> = materials.iter().filter(|m| m.contains(":kl_")).collect();
+    let (ours, v) = match (
+        by("LAC w/ fixed Imp").filter(|a| a.evaluated()),
+        stiff.is_empty(),
+    ) {
+        (Some(a), false) => {
+            let s: Vec<&Summary> = stiff.iter().filter_map(|m| a.scenario(m)).collect();
+            (
+                s.iter()
+                    .zip(&stiff)
+                    .map(|(x, m)| {
+                        format!(
+                            "{}: {}/{}, {:.1} N",
+                            m.trim_start_matches("material:"),
+                            x.successes,
+                            x.trials,
+                            x.max_force_mean
+                        )
+                    })
+                    .collect::<Vec<_>>()
+                    .join("; "),
+                verdict(
+                    s.iter()
+                        .all(|x| rate(x) < 0.5 || x.max_force_mean > cfg.task.f_max),
+                ),
+            )
+        }
+        (None, _) => (
+            String::new(),
+            Verdict::Untested("no checkpoint of LAC w/ fixed Imp".into()),
+        ),
+        (_, true) => (
+            String::new(),
+            Verdict::Untested("no kl_* material in the config".into()),
+        ),
+    };
+    push(
+        "V.B, Tables II-III",
+        "LAC w/ fixed Imp exceeds the force limit and cannot complete the assembly in the large-stiffness environments.",
+        ours,
+        v,
+    );
+    out
+}
+
+/// What the markdown is made of.
+struct Page<'a> {
+    args: &'a ReportArgs,
+    results: &'a [AlgorithmResult],
+    trace: Option<&'a Trace>,
+    claims: &'a [Claim],
+    cfg: &'a Config,
+    wall_s: f64,
+}
+
+/// `mean ± std` with `digits` decimals, or `-`.
+fn pm(mean: Option<f64>, std: Option<f64>, digits: usize) -> String {
+    match (mean, std) {
+        (Some(m), Some(s)) if m.is_finite() => format!("{m:.digits$} ± {s:.digits$}"),
+        _ => "-".into(),
+    }
+}
+
+/// `successes/trials`, with the per-seed counts when there are several seeds.
+fn successes(r: &ScenarioResult) -> String {
+    let mut s = format!("{}/{}", r.pooled.successes, r.pooled.trials);
+    if r.per_seed.len() > 1 {
+        let seeds: Vec<String> = r
+            .per_seed
+            .iter()
+            .map(|(seed, x)| format!("s{seed} {}", x.successes))
+            .collect();
+        let _ = write!(s, " ({})", seeds.join(", "));
+    }
+    s
+}
+
+fn markdown(c: &Page<'_>) -> String {
+    let mut m = String::new();
+    let evaluated: Vec<&AlgorithmResult> = c.results.iter().filter(|a| a.evaluated()).collect();
+    let _ = writeln!(m, "# LAC: the paper's experiments reproduced\n");
+    let _ = writeln!(
+        m,
+        "Written by `lac report` (commit `{}`) from the runs under `{}`: {} evaluation episodes \
+         per scenario and checkpoint, seeds {} on (the seeds `lac eval` uses), on {} worker \
+         thread(s), in {:.0} s. The paper's numbers are in parentheses or their own column. \
+         Every figure is also in `report.json`, per seed.\n",
+        env!("LAC_GIT_COMMIT"),
+        c.args.runs.display(),
+        c.args.episodes,
+        c.args.seed,
+        c.args.threads.unwrap_or_else(eval::all_cores),
+        c.wall_s
+    );
+
+    let _ = writeln!(m, "## The runs\n");
+    let _ = writeln!(
+        m,
+        "| algorithm | config | seeds with a curve | seeds with a checkpoint | env steps (last evaluation) | wall-clock (s) | evaluation success, mean of the last 5 |"
+    );
+    let _ = writeln!(m, "| --- | --- | --- | --- | --- | --- | --- |");
+    for a in c.results {
+        let seeds = |f: &dyn Fn(&Run) -> bool| {
+            let s: Vec<String> = a
+                .runs
+                .iter()
+                .filter(|r| f(r))
+                .map(|r| r.seed.to_string())
+                .collect();
+            if s.is_empty() {
+                "-".into()
+            } else {
+                s.join(", ")
+            }
+        };
+        let list = |f: &dyn Fn(&Run) -> Option<f64>| {
+            let s: Vec<String> = a
+                .runs
+                .iter()
+                .filter_map(|r| f(r).map(|x| format!("{x:.0}")))
+                .collect();
+            if s.is_empty() {
+                "-".into()
+            } else {
+                s.join(", ")
+            }
+        };
+        let config = a
+            .config
+            .file_name()
+            .map_or_else(String::new, |n| n.to_string_lossy().into_owned());
+        if a.runs.is_empty() {
+            let _ = writeln!(
+                m,
+                "| {} | `{config}` | not trained: no `{}/{}/seed-<N>/` | - | - | - | - |",
+                a.name,
+                c.args.runs.display(),
+                a.run_name
+            );
+            continue;
+        }
+        let _ = writeln!(
+            m,
+            "| {} | `{config}` | {} | {} | {} | {} | {} |",
+            a.name,
+            seeds(&|r| r.curve.is_some()),
+            seeds(&|r| r.checkpoint.is_some()),
+            list(&|r| r.env_steps),
+            list(&|r| r.wall_s),
+            tail_mean(&a.success_band, 5).map_or("-".into(), |x| format!("{x:.0} %")),
+        );
+    }
+
+    let _ = writeln!(m, "\n## What holds and what does not\n");
+    let _ = writeln!(m, "| | the paper says | ours | holds here? |");
+    let _ = writeln!(m, "| --- | --- | --- | --- |");
+    for claim in c.claims {
+        let v = match &claim.verdict {
+            Verdict::Holds => "yes".to_owned(),
+            Verdict::DoesNotHold => "**no**".to_owned(),
+            Verdict::Untested(why) => format!("not tested: {why}"),
+        };
+        let _ = writeln!(
+            m,
+            "| {} | {} | {} | {v} |",
+            claim.section,
+            claim.claim,
+            if claim.ours.is_empty() {
+                "-"
+            } else {
+                &claim.ours
+            }
+        );
+    }
+
+    let _ = writeln!(m, "\n## Training (paper Fig. 6)\n");
+    let _ = writeln!(
+        m,
+        "Deterministic evaluation every few thousand environment steps on the trainer's fixed \
+         seed set; the band is the standard deviation over seeds.\n\n\
+         ![training return](figures/training-return.png)\n\n\
+         ![training success](figures/training-success.png)\n"
+    );
+
+    let _ = writeln!(m, "## Nominal test (paper V.A, Figs. 7 and 8)\n");
+    let _ = writeln!(
+        m,
+        "Random targets, the hole where the policy expects it. The paper's simulated LAC episode \
+         touches the hole at step 30 and reaches the success depth at step 123; on the real \
+         robot it succeeded 17 of 20 times, at 19.7 N maximum force and 141 steps.\n"
+    );
+    let _ = writeln!(
+        m,
+        "| algorithm | successes | max contact force (N) | assembly steps |\n| --- | --- | --- | --- |"
+    );
+    for a in &evaluated {
+        if let Some(r) = a.scenarios.iter().find(|s| s.scenario == "nominal") {
+            let _ = writeln!(
+                m,
+                "| {} | {} | {} | {} |",
+                a.name,
+                successes(r),
+                pm(
+                    Some(r.pooled.max_force_mean),
+                    Some(r.pooled.max_force_std),
+                    1
+                ),
+                pm(r.pooled.steps_mean, r.pooled.steps_std, 1)
+            );
+        }
+    }
+    if let Some(t) = c.trace {
+        let _ = writeln!(
+            m,
+            "\n{} (`{}`), nominal episode seed {}: {:?} after {} steps, maximum contact force \
+             {:.1} N, first contact (|F_env| > 1 N) at step {}.\n\n\
+             ![depth](figures/nominal-depth.png)\n\n![force](figures/nominal-force.png)",
+            t.algorithm,
+            t.checkpoint.display(),
+            t.seed,
+            t.episode.outcome,
+            t.episode.steps,
+            t.episode.max_force,
+            t.first_contact.map_or("-".into(), |s| format!("{s:.1}"))
+        );
+    }
+
+    let _ = writeln!(m, "\n## Hole-centre error of 1-5 mm (paper V.B, Fig. 9)\n");
+    let _ = writeln!(
+        m,
+        "The hole's centre moved by {}-{} mm across its axis, in a random direction; the policy \
+         is not told. The paper gives successes; its forces and steps are only in a figure.\n",
+        c.cfg.task.hole_error_mm[0], c.cfg.task.hole_error_mm[1]
+    );
+    let _ = writeln!(
+        m,
+        "| algorithm | successes (paper) | max contact force (N) | assembly steps |\n| --- | --- | --- | --- |"
+    );
+    for a in &evaluated {
+        if let Some(r) = a.scenarios.iter().find(|s| s.scenario == "hole-error") {
+            let paper = paper_hole_successes(a.name).map_or("-".into(), |p| format!("{p}/20"));
+            let _ = writeln!(
+                m,
+                "| {} | {} ({paper}) | {} | {} |",
+                a.name,
+                successes(r),
+                pm(
+                    Some(r.pooled.max_force_mean),
+                    Some(r.pooled.max_force_std),
+                    1
+                ),
+                pm(r.pooled.steps_mean, r.pooled.steps_std, 1)
+            );
+        }
+    }
+
+    let materials: Vec<&str> = c
+        .cfg
+        .sim
+        .materials
+        .iter()
+        .map(|x| x.name.as_str())
+        .collect();
+    for (title, force) in [
+        ("Maximum contact force, N (paper Table II)", true),
+        ("Assembly steps (paper Table III)", false),
+    ] {
+        let _ = writeln!(m, "\n## {title}\n");
+        let _ = writeln!(
+            m,
+            "Ours: mean ± std ({}); the paper's in parentheses, `None` where it did not complete. \
+             Mount stiffness K large (l) 1e5 or small (s) 5e3 N/m, damping B large 2000 or small \
+             50 N·s/m.\n",
+            if force {
+                "over every trial"
+            } else {
+                "over the successful trials; successes after the steps"
+            }
+        );
+        let _ = write!(m, "| algorithm |");
+        for name in &materials {
+            let _ = write!(m, " {name} |");
+        }
+        let _ = writeln!(m, "\n| --- |{}", " --- |".repeat(materials.len()));
+        for a in &evaluated {
+            let _ = write!(m, "| {} |", a.name);
+            for name in &materials {
+                let key = format!("material:{name}");
+                let ours = a.scenarios.iter().find(|s| s.scenario == key);
+                let paper = paper_material(a.name, name);
+                let cell = match (ours, force) {
+                    (Some(r), true) => format!(
+                        "{} ({})",
+                        pm(
+                            Some(r.pooled.max_force_mean),
+                            Some(r.pooled.max_force_std),
+                            1
+                        ),
+                        paper.map_or("-".into(), |p| format!("{:.1}", p.0))
+                    ),
+                    (Some(r), false) => format!(
+                        "{}, {}/{} ({})",
+                        pm(r.pooled.steps_mean, r.pooled.steps_std, 1),
+                        r.pooled.successes,
+                        r.pooled.trials,
+                        paper.map_or("-".into(), |p| p
+                            .1
+                            .map_or("None".into(), |s| format!("{s:.0}")))
+                    ),
+                    (None, _) => "-".into(),
+                };
+                let _ = write!(m, " {cell} |");
+            }
+            let _ = writeln!(m);
+        }
+    }
+    let _ = writeln!(
+        m,
+        "\nTo regenerate: train each algorithm (`lac train --config configs/<file> --seed N`, \
+         or `--local`), then `lac report` (`--runs DIR` where the runs are, `--out DIR`)."
+    );
+    m
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn band(ys: &[f64]) -> Vec<BandPoint> {
+        ys.iter()
+            .enumerate()
+            .map(|(i, &y)| BandPoint {
+                x: 5000.0 * (i + 1) as f64,
+                mean: y,
+                std: 0.0,
+            })
+            .collect()
+    }
+
+    #[test]
+    fn curve_statistics_read_the_right_part_of_a_band() {
+        let b = band(&[0.0, 10.0, 20.0, 30.0, 10.0, 30.0, 10.0, 30.0]);
+        assert_eq!(tail_mean(&b, 2), Some(20.0));
+        assert_eq!(tail_mean(&b, 100), Some(17.5), "all of a short band");
+        assert_eq!(tail_mean(&[], 5), None);
+        // Second half: 10, 30, 10, 30: every step moves 20.
+        assert_eq!(fluctuation(&b), Some(20.0));
+        assert_eq!(fluctuation(&band(&[1.0])), None);
+        // First quarter of 8: the first 2.
+        assert_eq!(early_mean(&b), Some(5.0));
+        assert_eq!(early_mean(&band(&[7.0])), Some(7.0));
+    }
+
+    fn summary(successes: usize, force: f64, steps: f64) -> Summary {
+        Summary {
+            trials: 20,
+            successes,
+            max_force_mean: force,
+            max_force_std: 1.0,
+            steps_mean: Some(steps),
+            steps_std: Some(1.0),
+            outcomes: eval::Outcomes {
+                success: successes,
+                force_limit: 20 - successes,
+                chain_violated: 0,
+                unreachable: 0,
+                time_limit: 0,
+            },
+        }
+    }
+
+    fn algorithm(
+        name: &'static str,
+        curve: &[f64],
+        scenarios: &[(String, Summary)],
+    ) -> AlgorithmResult {
+        AlgorithmResult {
+            name,
+            config: PathBuf::from("x.toml"),
+            run_name: name.to_lowercase(),
+            runs: Vec::new(),
+            scenarios: scenarios
+                .iter()
+                .map(|(s, x)| ScenarioResult {
+                    scenario: s.clone(),
+                    pooled: *x,
+                    per_seed: vec![(1, *x)],
+                })
+                .collect(),
+            return_band: band(curve),
+            success_band: band(curve),
+        }
+    }
+
+    fn config() -> Config {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/lac.toml");
+        lac_wire::config::load(&root).expect("the shipped config")
+    }
+
+    fn find<'a>(claims: &'a [Claim], start: &str) -> &'a Claim {
+        claims
+            .iter()
+            .find(|c| c.claim.starts_with(start))
+            .unwrap_or_else(|| panic!("no claim {start:?}"))
+    }
+
+    #[test]
+    fn the_claims_follow_the_numbers_and_say_what_is_missing() {
+        let cfg = config();
+        let materials = |force: f64, steps: [f64; 4], successes: usize| -> Vec<(String, Summary)> {
+            cfg.sim
+                .materials
+                .iter()
+                .zip(steps)
+                .map(|(m, s)| (format!("material:{}", m.name), summary(successes, force, s)))
+                .collect()
+        };
+        let with = |base: &[(&str, Summary)], extra: Vec<(String, Summary)>| {
+            let mut v: Vec<(String, Summary)> =
+                base.iter().map(|(n, s)| ((*n).to_owned(), *s)).collect();
+            v.extend(extra);
+            v
+        };
+        let lac_m = materials(10.0, [100.0, 104.0, 98.0, 101.0], 20);
+        let fixed_m = materials(60.0, [150.0, 150.0, 150.0, 150.0], 5);
+        let nolstm_m = materials(12.0, [120.0, 140.0, 130.0, 125.0], 19);
+        let lac_s = with(
+            &[
+                ("nominal", summary(20, 10.0, 50.0)),
+                ("hole-error", summary(18, 15.0, 60.0)),
+            ],
+            lac_m,
+        );
+        let fixed_s = with(&[("hole-error", summary(13, 25.0, 80.0))], fixed_m);
+        let nolstm_s = with(&[("hole-error", summary(14, 20.0, 55.0))], nolstm_m);
+        let results = vec![
+            algorithm(
+                "LAC",
+                &[0.0, 50.0, 100.0, 150.0, 170.0, 170.0, 171.0, 170.0],
+                &lac_s,
+            ),
+            algorithm(
+                "LAC w/ fixed Imp",
+                &[20.0, 80.0, 90.0, 100.0, 60.0, 120.0, 40.0, 110.0],
+                &fixed_s,
+            ),
+            algorithm(
+                "LAC w/o LSTM",
+                &[30.0, 90.0, 120.0, 130.0, 90.0, 140.0, 100.0, 150.0],
+                &nolstm_s,
+            ),
+        ];
+        let claims = claims(&results, &cfg);
+        assert_eq!(find(&claims, "LAC inserts").verdict, Verdict::Holds);
+        assert_eq!(
+            find(&claims, "LAC succeeds in at least 18").verdict,
+            Verdict::Holds
+        );
+        assert_eq!(find(&claims, "LAC succeeds most").verdict, Verdict::Holds);
+        assert_eq!(
+            find(&claims, "LAC's maximum contact").verdict,
+            Verdict::Holds
+        );
+        assert_eq!(find(&claims, "LAC completes").verdict, Verdict::Holds);
+        assert_eq!(
+            find(&claims, "LAC's assembly steps").verdict,
+            Verdict::Holds,
+            "6 % spread"
+        );
+        assert_eq!(find(&claims, "LAC has the lowest").verdict, Verdict::Holds);
+        assert_eq!(
+            find(&claims, "LAC w/ fixed Imp exceeds").verdict,
+            Verdict::Holds
+        );
+        assert_eq!(
+            find(&claims, "LAC's reward is more stable").verdict,
+            Verdict::Holds
+        );
+        assert_eq!(find(&claims, "The two ablations").verdict, Verdict::Holds);
+        // Three of five trained: the largest-reward claim holds so far but is not settled.
+        let largest = find(&claims, "LAC converges");
+        assert!(
+            matches!(&largest.verdict, Verdict::Untested(w) if w.contains("holds so far") && w.contains("TD3")),
+            "{largest:?}"
+        );
+        assert!(
+            matches!(&find(&claims, "TD3's").verdict, Verdict::Untested(w) if w.contains("TD3"))
+        );
+
+        // Worse numbers turn the verdicts.
+        let mut worse = results.clone();
+        worse[0].scenarios[1].pooled = summary(17, 30.0, 60.0);
+        worse[0].scenarios[2].pooled.steps_mean = Some(130.0);
+        let claims = super::claims(&worse, &cfg);
+        assert_eq!(
+            find(&claims, "LAC succeeds in at least 18").verdict,
+            Verdict::DoesNotHold
+        );
+        assert_eq!(
+            find(&claims, "LAC succeeds most").verdict,
+            Verdict::Holds,
+            "17 > 14 > 13"
+        );
+        assert_eq!(
+            find(&claims, "LAC's maximum contact").verdict,
+            Verdict::DoesNotHold
+        );
+        assert_eq!(
+            find(&claims, "LAC's assembly steps").verdict,
+            Verdict::DoesNotHold
+        );
+
+        // Nothing evaluated: every test claim says what is missing.
+        let bare = vec![algorithm("LAC", &[1.0, 2.0], &[])];
+        for c in super::claims(&bare, &cfg)
+            .iter()
+            .filter(|c| !c.section.contains("Fig. 6"))
+        {
+            assert!(matches!(c.verdict, Verdict::Untested(_)), "{c:?}");
+        }
+    }
+
+    #[test]
+    fn the_paper_tables_are_keyed_by_the_shipped_material_names() {
+        let cfg = config();
+        let names: Vec<&str> = cfg.sim.materials.iter().map(|m| m.name.as_str()).collect();
+        assert_eq!(names, ["kl_bl", "kl_bs", "ks_bl", "ks_bs"]);
+        assert_eq!(paper_material("LAC", "ks_bs"), Some((3.260, Some(123.0))));
+        assert_eq!(
+            paper_material("LAC w/ fixed Imp", "kl_bl"),
+            Some((27.366, None))
+        );
+        assert_eq!(paper_material("TD3", "kl_bl"), None);
+        assert_eq!(paper_hole_successes("LAC w/o LSTM"), Some(14));
+    }
+}
