@@ -4,7 +4,8 @@
 //! # An episode
 //! [`PegInHoleEnv::reset`] draws, from its seed alone, the target (the peg's centroid when fully
 //! inserted, uniform in `task.target_box` around `task.target_center`), the hole's mount (one of
-//! the scenario's) and, in the hole-error scenario, an error of the hole's centre across its axis
+//! the scenario's) and, in the hole-error scenario (and in a `task.train_hole_error_fraction` of
+//! training episodes, [`EnvParams::training`]), an error of the hole's centre across its axis
 //! (uniform in direction, its size uniform in `task.hole_error_mm`). It then builds a fresh scene:
 //! the bore's bottom where the fully inserted tip would be, the peg at a fixed start above every
 //! possible mouth, and lets it settle. A reset rebuilds the whole world rather than rewinding
@@ -102,6 +103,10 @@ pub struct EnvParams {
     pub target_box: Vector3<f64>,
     /// Range `[min, max]` of the hole-centre error, m, or `None` for no error.
     pub hole_error: Option<[f64; 2]>,
+    /// Fraction of episodes that get the hole error (with `hole_error` set): 1 in the test
+    /// scenario, `task.train_hole_error_fraction` in training. Below 1, each episode draws one
+    /// extra number for it; at 1 none, so test episodes are the same draws either way.
+    pub hole_error_fraction: f64,
     /// The mounts an episode draws from, uniformly.
     pub mounts: Vec<MountParams>,
     /// Height of the tip at the start above the highest mouth the box allows, m (default 20 mm).
@@ -148,10 +153,24 @@ impl EnvParams {
             hole_error: scenario
                 .hole_error
                 .then_some([1e-3 * t.hole_error_mm[0], 1e-3 * t.hole_error_mm[1]]),
+            hole_error_fraction: 1.0,
             mounts,
             start_clearance: 0.02,
             settle_steps: 100,
         }
+    }
+
+    /// The environment training episodes run in: the nominal scenario, with the hole off by
+    /// `task.hole_error_mm` in a `task.train_hole_error_fraction` of them.
+    pub fn training(cfg: &Config) -> Self {
+        let fraction = cfg.task.train_hole_error_fraction;
+        let mut params = Self::from_config(cfg, Scenario::NOMINAL);
+        if fraction > 0.0 {
+            let mm = cfg.task.hole_error_mm;
+            params.hole_error = Some([1e-3 * mm[0], 1e-3 * mm[1]]);
+            params.hole_error_fraction = fraction;
+        }
+        params
     }
 
     /// The peg's start pose: upright over the box's centre, its tip `start_clearance` above the
@@ -286,12 +305,14 @@ impl PegInHoleEnv {
         let u = Vector3::from_fn(|_, _| rng.random::<f64>() - 0.5);
         let target = p.target_center + p.target_box.component_mul(&u);
         let hole_error = match p.hole_error {
-            Some([lo, hi]) => {
+            Some([lo, hi])
+                if p.hole_error_fraction >= 1.0 || rng.random::<f64>() < p.hole_error_fraction =>
+            {
                 let angle = std::f64::consts::TAU * rng.random::<f64>();
                 let size = lo + (hi - lo) * rng.random::<f64>();
                 Vector3::new(size * angle.cos(), size * angle.sin(), 0.0)
             }
-            None => Vector3::zeros(),
+            _ => Vector3::zeros(),
         };
         let mount = p.mounts[rng.random_range(0..p.mounts.len())];
         let goal = Isometry3::translation(target.x, target.y, target.z);

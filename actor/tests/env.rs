@@ -129,6 +129,62 @@ fn reset_is_deterministic_whatever_ran_before() {
 }
 
 #[test]
+fn training_episodes_get_the_hole_error_in_the_configured_fraction() {
+    let errors = |cfg: &lac_wire::config::Config, seeds: std::ops::Range<u64>| -> Vec<f64> {
+        let mut env = PegInHoleEnv::new(EnvParams::training(cfg));
+        seeds
+            .map(|seed| {
+                env.reset(seed).expect("reset");
+                env.setup().expect("an episode").hole_error.norm()
+            })
+            .collect()
+    };
+    let mut cfg = config();
+    assert_eq!(
+        EnvParams::training(&cfg),
+        EnvParams::from_config(&cfg, Scenario::NOMINAL),
+        "the shipped config trains on the nominal task, as the paper does"
+    );
+    cfg.task.train_hole_error_fraction = 0.5;
+    let drawn = errors(&cfg, 0..40);
+    let off = drawn.iter().filter(|e| **e > 0.0).count();
+    assert!(
+        (12..=28).contains(&off),
+        "{off} of 40 episodes off: {drawn:?}"
+    );
+    for e in drawn.iter().filter(|e| **e > 0.0) {
+        assert!(
+            (1e-3..=5e-3).contains(e),
+            "an error within task.hole_error_mm: {e}"
+        );
+    }
+    assert_eq!(
+        drawn,
+        errors(&cfg, 0..40),
+        "the same seeds draw the same episodes"
+    );
+    cfg.task.train_hole_error_fraction = 1.0;
+    let always = errors(&cfg, 0..10);
+    let mut test = PegInHoleEnv::new(EnvParams::from_config(
+        &cfg,
+        Scenario {
+            hole_error: true,
+            mount: MountChoice::Default,
+        },
+    ));
+    let tested: Vec<f64> = (0..10)
+        .map(|seed| {
+            test.reset(seed).expect("reset");
+            test.setup().expect("an episode").hole_error.norm()
+        })
+        .collect();
+    assert_eq!(
+        always, tested,
+        "a fraction of 1 is the test scenario's draws"
+    );
+}
+
+#[test]
 fn non_finite_action_is_refused_and_changes_nothing() {
     let (mut env, policy) = env(Scenario::NOMINAL);
     let obs = env.reset(5).expect("reset");

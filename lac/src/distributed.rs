@@ -130,7 +130,7 @@ pub fn actor(args: &ActorArgs, config: Option<&Path>) -> Result<ExitCode> {
     if args.batch_len == 0 {
         bail!("--batch-len must be at least 1");
     }
-    let env = PegInHoleEnv::new(EnvParams::from_config(&cfg, Scenario::NOMINAL));
+    let env = PegInHoleEnv::new(EnvParams::training(&cfg));
     let actor_cfg = ActorConfig {
         run: cfg.run.name.clone(),
         id: args.id,

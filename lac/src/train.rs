@@ -33,8 +33,10 @@ pub fn run(args: &TrainArgs, config: Option<&Path>) -> Result<ExitCode> {
     });
     std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let params = LearnerParams::from_config(&cfg.sac);
+    // Training episodes may have a hole error (`task.train_hole_error_fraction`); the
+    // evaluations of the curve are nominal.
+    let env = PegInHoleEnv::new(EnvParams::training(&cfg));
     let env_params = EnvParams::from_config(&cfg, Scenario::NOMINAL);
-    let env = PegInHoleEnv::new(env_params.clone());
     let resuming = args.resume && learner_file(&dir).exists();
     let mut trainer = if resuming {
         tracing::info!(dir = %dir.display(), "resuming");

@@ -250,6 +250,9 @@ pub struct TaskConfig {
     pub target_box: [f64; 3],
     /// Range `[min, max]` of the random hole-centre error on the y-z plane, mm (paper V.B: 1 to 5).
     pub hole_error_mm: [f64; 2],
+    /// Fraction of training episodes whose hole is off by `hole_error_mm` (not in the paper,
+    /// which trains on the nominal task only: 0), 0 to 1.
+    pub train_hole_error_fraction: f64,
     /// Insertion depth that counts as success (the reward's d_s), m.
     pub insertion_depth: f64,
     /// Contact force above which a step is unsafe (F_max), N.
@@ -544,6 +547,7 @@ fn check_task(c: &Check<'_>, task: &TaskConfig) -> Result<(), ConfigError> {
         target_center,
         target_box,
         hole_error_mm,
+        train_hole_error_fraction,
         insertion_depth,
         f_max,
         contact_weight,
@@ -569,6 +573,11 @@ fn check_task(c: &Check<'_>, task: &TaskConfig) -> Result<(), ConfigError> {
     c.each("target_center", &target_center, closed(-2.0, 2.0))?;
     c.each("target_box", &target_box, closed(0.0, 2.0))?;
     c.ordered("hole_error_mm", hole_error_mm, closed(0.0, 20.0), false)?;
+    c.range(
+        "train_hole_error_fraction",
+        train_hole_error_fraction,
+        closed(0.0, 1.0),
+    )?;
     c.range("insertion_depth", insertion_depth, left_open(0.0, 0.2))?;
     c.range("f_max", f_max, left_open(0.0, 1e4))?;
     c.range("contact_weight", contact_weight, closed(0.0, 10.0))?;
