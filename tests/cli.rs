@@ -257,8 +257,15 @@ fn report_evaluates_the_runs_it_finds_and_says_what_is_missing() {
         .collect();
     assert_eq!(
         names,
-        ["LAC", "TD3", "SAC", "LAC w/ fixed Imp", "LAC w/o LSTM"],
-        "the paper's five, in its order"
+        [
+            "LAC",
+            "TD3",
+            "SAC",
+            "LAC w/ fixed Imp",
+            "LAC w/o LSTM",
+            "LAC trained with hole errors"
+        ],
+        "the paper's five, in its order, then what goes beyond it"
     );
     let lac_runs = algorithms[0]["runs"].as_array().expect("runs");
     assert_eq!(lac_runs.len(), 2, "{lac_runs:?}");

@@ -7,7 +7,8 @@
 //! `lac-no-lstm.toml`). A run of one is a directory `<runs>/<run.name>/seed-<N>/` as `lac train`
 //! writes it: its `curve.csv` feeds the training curves, its `learner.safetensors` the
 //! evaluations (nominal, hole error, the four materials: `lac eval`'s scenarios and seeds). An
-//! algorithm without runs is reported as not trained, never left out silently.
+//! algorithm without runs is reported as not trained, never left out silently. Beside them, and
+//! in none of the paper's claims, LAC trained with hole errors (`lac-hole-error.toml`).
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -32,6 +33,10 @@ const ALGORITHMS: [(&str, &str); 5] = [
     ("LAC w/ fixed Imp", "lac-fixed-imp.toml"),
     ("LAC w/o LSTM", "lac-no-lstm.toml"),
 ];
+
+/// Beyond the paper: variants it does not train, reported beside its five but in none of its
+/// claims.
+const BEYOND: [(&str, &str); 1] = [("LAC trained with hole errors", "lac-hole-error.toml")];
 
 /// The algorithms the paper tests for generalisation (V.B): LAC and its two ablations.
 const GENERALISATION: [&str; 3] = ["LAC", "LAC w/ fixed Imp", "LAC w/o LSTM"];
@@ -97,6 +102,8 @@ struct ScenarioResult {
 #[derive(Debug, Clone, Serialize)]
 struct AlgorithmResult {
     name: &'static str,
+    /// One of the paper's five (else beyond it).
+    in_paper: bool,
     config: PathBuf,
     run_name: String,
     runs: Vec<Run>,
@@ -167,7 +174,7 @@ pub fn run(args: &ReportArgs, config: Option<&Path>) -> Result<ExitCode> {
     };
     let mut results = Vec::new();
     let mut trace = None;
-    for (name, file) in ALGORITHMS {
+    for (name, file) in ALGORITHMS.into_iter().chain(BEYOND) {
         let path = config_dir.join(file);
         let cfg = lac_wire::config::load(&path)
             .with_context(|| format!("the config of {name}, {}", path.display()))?;
@@ -229,6 +236,7 @@ pub fn run(args: &ReportArgs, config: Option<&Path>) -> Result<ExitCode> {
         }
         results.push(AlgorithmResult {
             name,
+            in_paper: ALGORITHMS.iter().any(|a| a.0 == name),
             config: path,
             run_name: cfg.run.name.clone(),
             runs,
@@ -514,7 +522,7 @@ fn claims(results: &[AlgorithmResult], cfg: &Config) -> Vec<Claim> {
     let lac = by("LAC");
     let trained: Vec<&AlgorithmResult> = results
         .iter()
-        .filter(|a| !a.return_band.is_empty())
+        .filter(|a| a.in_paper && !a.return_band.is_empty())
         .collect();
     let curve_missing = |names: &[&str]| -> Option<String> {
         let missing: Vec<&str> = names
@@ -1001,11 +1009,15 @@ fn markdown(c: &Page<'_>) -> String {
             .config
             .file_name()
             .map_or_else(String::new, |n| n.to_string_lossy().into_owned());
+        let name = if a.in_paper {
+            a.name.to_owned()
+        } else {
+            format!("{} (not in the paper)", a.name)
+        };
         if a.runs.is_empty() {
             let _ = writeln!(
                 m,
-                "| {} | `{config}` | not trained: no `{}/{}/seed-<N>/` | - | - | - | - |",
-                a.name,
+                "| {name} | `{config}` | not trained: no `{}/{}/seed-<N>/` | - | - | - | - |",
                 c.args.runs.display(),
                 a.run_name
             );
@@ -1013,8 +1025,7 @@ fn markdown(c: &Page<'_>) -> String {
         }
         let _ = writeln!(
             m,
-            "| {} | `{config}` | {} | {} | {} | {} | {} |",
-            a.name,
+            "| {name} | `{config}` | {} | {} | {} | {} | {} |",
             seeds(&|r| r.curve.is_some()),
             seeds(&|r| r.checkpoint.is_some()),
             list(&|r| r.env_steps),
@@ -1248,6 +1259,7 @@ mod tests {
     ) -> AlgorithmResult {
         AlgorithmResult {
             name,
+            in_paper: true,
             config: PathBuf::from("x.toml"),
             run_name: name.to_lowercase(),
             runs: Vec::new(),
