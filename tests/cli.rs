@@ -325,6 +325,29 @@ fn report_evaluates_the_runs_it_finds_and_says_what_is_missing() {
         md.contains("(18/20)"),
         "the paper's hole-error successes beside ours: {md}"
     );
+    // The results folder keeps the runs it was made of, and makes the same report alone.
+    assert!(out.join("runs/lac/seed-1/policy.safetensors").is_file());
+    assert!(out.join("runs/lac/seed-2/curve.csv").is_file());
+    assert!(!out.join("runs/lac/seed-2/policy.safetensors").exists());
+    let again = scratch.0.join("again");
+    let output = lac(&[
+        "report",
+        "--runs",
+        out.join("runs").to_str().expect("utf-8"),
+        "--out",
+        again.to_str().expect("utf-8"),
+        "--episodes",
+        "2",
+    ]);
+    assert_eq!(output.status.code(), Some(0), "{}", stderr(&output));
+    let second: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(again.join("report.json")).expect("json"))
+            .expect("valid JSON");
+    assert_eq!(
+        second["algorithms"][0]["scenarios"], algorithms[0]["scenarios"],
+        "the same numbers from the kept policies"
+    );
+    assert_eq!(second["claims"], report["claims"]);
     for figure in [
         "training-return",
         "training-success",

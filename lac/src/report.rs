@@ -6,7 +6,10 @@
 //! was given (`configs/lac.toml`, `td3.toml`, `sac.toml`, `lac-fixed-imp.toml`,
 //! `lac-no-lstm.toml`). A run of one is a directory `<runs>/<run.name>/seed-<N>/` as `lac train`
 //! writes it: its `curve.csv` feeds the training curves, its `learner.safetensors` the
-//! evaluations (nominal, hole error, the four materials: `lac eval`'s scenarios and seeds). An
+//! evaluations (nominal, hole error, the four materials: `lac eval`'s scenarios and seeds; a
+//! `policy.safetensors`, the actor alone, does as well). The report keeps what it is made of
+//! under `<out>/runs/` in that layout, curves and policies, so that it can be made again from
+//! the results folder alone (`lac report --runs results/runs`). An
 //! algorithm without runs is reported as not trained, never left out silently. Beside them, and
 //! in none of the paper's claims, LAC trained with hole errors (`lac-hole-error.toml`).
 
@@ -251,6 +254,7 @@ pub fn run(args: &ReportArgs, config: Option<&Path>) -> Result<ExitCode> {
             args.runs.display()
         );
     }
+    let kept = keep_runs(&args.out.join("runs"), &results)?;
     let figures = args.out.join("figures");
     let mut written = write_figures(&figures, &results, trace.as_ref())?;
     let base_cfg = lac_wire::config::load(&base)?;
@@ -276,6 +280,9 @@ pub fn run(args: &ReportArgs, config: Option<&Path>) -> Result<ExitCode> {
     std::fs::write(&json, serde_json::to_string_pretty(&value)? + "\n")
         .with_context(|| format!("cannot write {}", json.display()))?;
     written.extend([md, json]);
+    if let Some(kept) = kept {
+        written.push(kept);
+    }
     for path in written {
         crate::print(format_args!("wrote {}", path.display()))?;
     }
@@ -304,7 +311,10 @@ fn find_runs(dir: &Path) -> Result<Vec<Run>> {
         } else {
             None
         };
-        let checkpoint = Some(path.join("learner.safetensors")).filter(|c| c.is_file());
+        let checkpoint = ["learner.safetensors", "policy.safetensors"]
+            .iter()
+            .map(|f| path.join(f))
+            .find(|c| c.is_file());
         if curve.is_none() && checkpoint.is_none() {
             continue;
         }
@@ -320,6 +330,43 @@ fn find_runs(dir: &Path) -> Result<Vec<Run>> {
     }
     runs.sort_by_key(|r| r.seed);
     Ok(runs)
+}
+
+/// Copies what the report is made of into `dir` as runs of their own (`<run.name>/seed-<N>/`:
+/// `curve.csv`, and the actor alone as `policy.safetensors`, a tenth of a checkpoint), so that
+/// `lac report --runs <dir>` makes the same report from the results folder alone. Nothing is
+/// copied when the runs are read from `dir` itself; the folder written, if any.
+fn keep_runs(dir: &Path, results: &[AlgorithmResult]) -> Result<Option<PathBuf>> {
+    let same = |run: &Path, to: &Path| match (run.canonicalize(), to.canonicalize()) {
+        (Ok(a), Ok(b)) => a == b,
+        _ => false,
+    };
+    let mut wrote = false;
+    for a in results {
+        for run in &a.runs {
+            let to = dir.join(&a.run_name).join(format!("seed-{}", run.seed));
+            if same(&run.dir, &to) {
+                continue;
+            }
+            std::fs::create_dir_all(&to)
+                .with_context(|| format!("cannot create {}", to.display()))?;
+            if run.curve.is_some() {
+                let (from, into) = (run.dir.join("curve.csv"), to.join("curve.csv"));
+                std::fs::copy(&from, &into).with_context(|| {
+                    format!("cannot copy {} to {}", from.display(), into.display())
+                })?;
+            }
+            if let Some(checkpoint) = &run.checkpoint {
+                let policy = learner::Policy::load(checkpoint)
+                    .with_context(|| format!("cannot load {}", checkpoint.display()))?;
+                let into = to.join("policy.safetensors");
+                std::fs::write(&into, policy.to_safetensors()?)
+                    .with_context(|| format!("cannot write {}", into.display()))?;
+            }
+            wrote = true;
+        }
+    }
+    Ok(wrote.then(|| dir.to_owned()))
 }
 
 /// The first nominal episode of `agent`, traced.
@@ -1199,8 +1246,11 @@ fn markdown(c: &Page<'_>) -> String {
     }
     let _ = writeln!(
         m,
-        "\nTo regenerate: train each algorithm (`lac train --config configs/<file> --seed N`, \
-         or `--local`), then `lac report` (`--runs DIR` where the runs are, `--out DIR`)."
+        "\nTo make it again from this folder alone: `lac report --runs {0}/runs --out DIR` (the \
+         curves and the policies, actors only, it was made from are kept there). From scratch: \
+         train each algorithm (`lac train --config configs/<file> --seed N`, or `--local`), then \
+         `lac report`.",
+        c.args.out.display()
     );
     m
 }

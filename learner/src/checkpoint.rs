@@ -392,9 +392,17 @@ fn parse_widths(file: &Reader, key: &str) -> Result<Vec<usize>, CheckpointError>
         .ok_or_else(|| file.format_error(format!("metadata `{key}` = {v:?} is malformed")))
 }
 
-/// Reads the actor of the learner checkpoint at `path`, building it from the file's metadata.
+/// Reads the actor of the learner checkpoint, or of the policy file ([`POLICY_FORMAT`], every
+/// weight finite), at `path`, building it from the file's metadata.
 pub(crate) fn read_actor(path: &Path) -> Result<ActorFile, CheckpointError> {
     let file = Reader::open(path)?;
+    if file.meta("format")? == POLICY_FORMAT {
+        let actor = actor_of(&file)?;
+        return match first_non_finite(&actor.store) {
+            Some(parameter) => Err(file.format_error(format!("`{parameter}` is not finite"))),
+            None => Ok(actor),
+        };
+    }
     file.expect("format", LEARNER_FORMAT)?;
     actor_of(&file)
 }

@@ -190,7 +190,9 @@ impl Policy {
         Ok(())
     }
 
-    /// The actor of a learner checkpoint, built from the file's metadata alone.
+    /// The actor of a learner checkpoint, or of a policy file
+    /// ([`to_safetensors`](Self::to_safetensors)'s bytes written out), built from the file's
+    /// metadata alone.
     ///
     /// # Errors
     /// IO and format errors.

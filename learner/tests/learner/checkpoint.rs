@@ -220,5 +220,18 @@ fn a_policy_travels_as_bytes_and_bad_bytes_are_refused() {
     learner.save(&path, &BTreeMap::new()).unwrap();
     let err = Policy::from_safetensors(std::fs::read(&path).unwrap()).unwrap_err();
     assert!(matches!(err, CheckpointError::Mismatch { .. }), "{err}");
+    // A policy written to a file loads like a checkpoint's actor; with a NaN it does not.
+    let file = dir.join("policy.safetensors");
+    std::fs::write(&file, &bytes).unwrap();
+    let mut loaded = Policy::load(&file).unwrap();
+    assert!(loaded.same_architecture(&policy));
+    assert_eq!(loaded.params(), Policy::load(&path).unwrap().params());
+    loaded.act(&motion, &forces, &mut b).unwrap();
+    assert_eq!(a, b);
+    let mut nan = bytes.clone();
+    nan[n - 4..].copy_from_slice(&f32::NAN.to_le_bytes());
+    std::fs::write(&file, &nan).unwrap();
+    let err = Policy::load(&file).unwrap_err();
+    assert!(err.to_string().contains("not finite"), "{err}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
