@@ -1002,6 +1002,25 @@ fn successes(r: &ScenarioResult) -> String {
     s
 }
 
+/// How the unsuccessful trials ended: `12 at F_max, 1 time limit`, or `-`.
+fn failures(o: &eval::Outcomes) -> String {
+    let parts: Vec<String> = [
+        (o.force_limit, "at F_max"),
+        (o.chain_violated, "chain violated"),
+        (o.unreachable, "unreachable"),
+        (o.time_limit, "time limit"),
+    ]
+    .iter()
+    .filter(|(n, _)| *n > 0)
+    .map(|(n, what)| format!("{n} {what}"))
+    .collect();
+    if parts.is_empty() {
+        "-".into()
+    } else {
+        parts.join(", ")
+    }
+}
+
 fn markdown(c: &Page<'_>) -> String {
     let mut m = String::new();
     let evaluated: Vec<&AlgorithmResult> = c.results.iter().filter(|a| a.evaluated()).collect();
@@ -1164,14 +1183,14 @@ fn markdown(c: &Page<'_>) -> String {
     );
     let _ = writeln!(
         m,
-        "| algorithm | successes (paper) | max contact force (N) | assembly steps |\n| --- | --- | --- | --- |"
+        "| algorithm | successes (paper) | max contact force (N) | assembly steps | failures |\n| --- | --- | --- | --- | --- |"
     );
     for a in &evaluated {
         if let Some(r) = a.scenarios.iter().find(|s| s.scenario == "hole-error") {
             let paper = paper_hole_successes(a.name).map_or("-".into(), |p| format!("{p}/20"));
             let _ = writeln!(
                 m,
-                "| {} | {} ({paper}) | {} | {} |",
+                "| {} | {} ({paper}) | {} | {} | {} |",
                 a.name,
                 successes(r),
                 pm(
@@ -1179,7 +1198,8 @@ fn markdown(c: &Page<'_>) -> String {
                     Some(r.pooled.max_force_std),
                     1
                 ),
-                pm(r.pooled.steps_mean, r.pooled.steps_std, 1)
+                pm(r.pooled.steps_mean, r.pooled.steps_std, 1),
+                failures(&r.pooled.outcomes)
             );
         }
     }
@@ -1452,6 +1472,15 @@ mod tests {
         {
             assert!(matches!(c.verdict, Verdict::Untested(_)), "{c:?}");
         }
+    }
+
+    #[test]
+    fn failures_say_how_the_trials_ended() {
+        let mut o = summary(5, 50.0, 40.0).outcomes;
+        o.force_limit = 12;
+        o.time_limit = 3;
+        assert_eq!(failures(&o), "12 at F_max, 3 time limit");
+        assert_eq!(failures(&summary(20, 5.0, 40.0).outcomes), "-");
     }
 
     #[test]
