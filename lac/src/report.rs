@@ -643,64 +643,37 @@ fn claims(results: &[AlgorithmResult], cfg: &Config) -> Vec<Claim> {
         ours,
         v,
     );
-    let (ours, v) = match curve_missing(&GENERALISATION) {
-        Some(m) => (String::new(), Verdict::Untested(m)),
-        None => {
-            let f: Vec<(&str, f64)> = GENERALISATION
-                .iter()
-                .map(|n| {
-                    (
-                        *n,
-                        by(n)
-                            .and_then(|a| fluctuation(&a.return_band))
-                            .unwrap_or(f64::NAN),
-                    )
-                })
-                .collect();
-            (
-                format!(
-                    "mean change of the return between evaluations over the second half: {}",
-                    f.iter()
-                        .map(|(n, x)| format!("{n} {x:.1}"))
-                        .collect::<Vec<_>>()
-                        .join(", ")
-                ),
-                verdict(f[1..].iter().all(|x| x.1 > f[0].1)),
-            )
-        }
-    };
+    // A statistic of LAC's and the two ablations' return curves, and the claim that LAC's is
+    // below both of theirs.
+    let lac_below =
+        |what: &str, stat: fn(&[BandPoint]) -> Option<f64>| match curve_missing(&GENERALISATION) {
+            Some(m) => (String::new(), Verdict::Untested(m)),
+            None => {
+                let x: Vec<(&str, f64)> = GENERALISATION
+                    .iter()
+                    .map(|n| {
+                        let value = by(n).and_then(|a| stat(&a.return_band));
+                        (*n, value.unwrap_or(f64::NAN))
+                    })
+                    .collect();
+                let listed: Vec<String> = x.iter().map(|(n, v)| format!("{n} {v:.1}")).collect();
+                (
+                    format!("{what}: {}", listed.join(", ")),
+                    verdict(x[1..].iter().all(|o| o.1 > x[0].1)),
+                )
+            }
+        };
+    let (ours, v) = lac_below(
+        "mean change of the return between evaluations over the second half",
+        fluctuation,
+    );
     push(
         "V.A, Fig. 6",
         "LAC's reward is more stable than the ablations' (theirs fluctuate violently).",
         ours,
         v,
     );
-    let (ours, v) = match curve_missing(&["LAC", "LAC w/ fixed Imp", "LAC w/o LSTM"]) {
-        Some(m) => (String::new(), Verdict::Untested(m)),
-        None => {
-            let e: Vec<(&str, f64)> = GENERALISATION
-                .iter()
-                .map(|n| {
-                    (
-                        *n,
-                        by(n)
-                            .and_then(|a| early_mean(&a.return_band))
-                            .unwrap_or(f64::NAN),
-                    )
-                })
-                .collect();
-            (
-                format!(
-                    "mean return over the first quarter of training: {}",
-                    e.iter()
-                        .map(|(n, x)| format!("{n} {x:.1}"))
-                        .collect::<Vec<_>>()
-                        .join(", ")
-                ),
-                verdict(e[1..].iter().all(|x| x.1 > e[0].1)),
-            )
-        }
-    };
+    let (ours, v) = lac_below("mean return over the first quarter of training", early_mean);
     push(
         "V.A, Fig. 6",
         "The two ablations' rewards rise faster than LAC's at first.",
