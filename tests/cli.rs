@@ -263,7 +263,8 @@ fn report_evaluates_the_runs_it_finds_and_says_what_is_missing() {
             "SAC",
             "LAC w/ fixed Imp",
             "LAC w/o LSTM",
-            "LAC trained with hole errors"
+            "LAC trained with hole errors",
+            "LAC with the planner's search"
         ],
         "the paper's five, in its order, then what goes beyond it"
     );
@@ -294,9 +295,12 @@ fn report_evaluates_the_runs_it_finds_and_says_what_is_missing() {
         assert_eq!(s["pooled"]["trials"], 2, "one checkpoint, 2 episodes: {s}");
         assert_eq!(s["per_seed"][0][0], 1, "{s}");
     }
-    for a in &algorithms[1..] {
+    for a in &algorithms[1..6] {
         assert_eq!(a["runs"].as_array().map(Vec::len), Some(0), "{a}");
     }
+    // The search runs LAC's own checkpoints (lac-search.toml's run.name is LAC's).
+    assert_eq!(algorithms[6]["runs"], algorithms[0]["runs"]);
+    assert_eq!(algorithms[6]["scenarios"].as_array().map(Vec::len), Some(6));
     // The nominal figures are `lac eval`'s on the same checkpoint, scenario and seeds.
     let checkpoint = runs.join("lac/seed-1/learner.safetensors");
     let eval = lac(&[

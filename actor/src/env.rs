@@ -147,6 +147,7 @@ impl EnvParams {
                 align_tolerance: 0.001,
                 funnel_width: 0.002,
                 commit_height: 0.001,
+                search: lac_wire::setup::search_params(cfg),
             },
             target_center: Vector3::from(t.target_center),
             target_box: Vector3::from(t.target_box),

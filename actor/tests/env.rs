@@ -427,3 +427,41 @@ fn the_planner_funnels_a_biased_peg_down_as_its_bias_shrinks() {
     let (outcome, _) = run_with_bias(&mut env, seed, 0.05);
     assert_eq!(outcome, Outcome::Success, "a small bias still inserts");
 }
+
+#[test]
+fn the_planners_search_finds_holes_the_papers_planner_lands_beside() {
+    // Two of `lac eval`'s hole-error episodes, the hole 2.5 and 3.4 mm off: the paper's planner
+    // (lac.toml) pushes on the face until the time or the force limit; the search
+    // (lac-search.toml) slides the peg off the face and into the hole.
+    let search = {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/lac-search.toml");
+        lac_wire::config::load(path.as_ref()).expect("the shipped config loads")
+    };
+    let scenario = Scenario {
+        hole_error: true,
+        mount: MountChoice::Default,
+    };
+    let (mut plain, policy) = env(scenario);
+    let mut searching = PegInHoleEnv::new(EnvParams::from_config(&search, scenario));
+    for seed in [1_000_004, 1_000_012] {
+        let without = run(&mut plain, &policy, seed);
+        let with = run(&mut searching, &policy, seed);
+        let error = searching.setup().expect("an episode").hole_error.norm();
+        let (a, b) = (
+            without.last().expect("a step"),
+            with.last().expect("a step"),
+        );
+        println!(
+            "seed {seed}, hole {:.2} mm off: {:?} after {} steps without the search, {:?} after {} with it",
+            error * 1e3,
+            a.outcome,
+            without.len(),
+            b.outcome,
+            with.len()
+        );
+        assert!(error > 2e-3, "seed {seed}: the hole is only {error} m off");
+        assert_ne!(a.outcome, Outcome::Success, "seed {seed}");
+        assert_eq!(b.outcome, Outcome::Success, "seed {seed}");
+        assert!(b.max_force < searching.params().task.f_max);
+    }
+}

@@ -21,6 +21,23 @@
 //! peg 10 mm up for the whole of a deterministic episode while exploration noise crossed it in
 //! training; the funnel makes the height, so the progress reward, fall steadily with `e`.
 //!
+//! # Search (not in the paper)
+//! With [`InsertionParams::search`] set, the planner behaves near the mouth as a careful person
+//! would with a hole that may not be where it should be:
+//!
+//! - Through the contact zone, from [`CONTACT_ZONE`] above the nominal mouth to [`STALL_BAND`]
+//!   below it, the target leads the peg down by `approach_lead` only, so that the peg reaches
+//!   the hole's face slowly (the planner's full speed, 0.1 m/s, ends most such impacts at
+//!   `F_max`) and presses on it with no more than the outer stiffness times that lead.
+//! - A committed peg that stops descending in that zone has met the face, not the bore: the
+//!   target then walks an Archimedean spiral around the nominal axis at the peg's own height
+//!   less `press`, as industrial insertions search, until the tip drops again; then the goal,
+//!   and the spiral from where it left off should the peg stall again.
+//!
+//! With 1 mm of radial clearance a hole 1-5 mm off puts the peg on the face, where the contact
+//! force is vertical and says nothing of which way the hole is: the paper's observation
+//! (`F_env`, no torque) cannot point a policy at it without such a search.
+//!
 //! # Observation
 //! The motion state, [`MOTION_DIM`] entries, all from the arms' measured joints and sensors:
 //!
@@ -102,6 +119,52 @@ pub struct InsertionParams {
     /// Height of the tip above the nominal mouth below which the planner commits to the
     /// insertion, m.
     pub commit_height: f64,
+    /// The search for a hole that is off its nominal place, or `None` (the paper's planner).
+    pub search: Option<SearchParams>,
+}
+
+/// How the planner approaches the mouth and searches for a hole the peg has stalled beside
+/// (see the module docs).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SearchParams {
+    /// How far below the peg's present height the target is through the contact zone, m.
+    pub approach_lead: f64,
+    /// Radial distance between the spiral's turns, m. At most the diametral clearance: a turn
+    /// then passes within half of it of any point between it and the next.
+    pub pitch: f64,
+    /// Distance along the spiral per high-level step, m.
+    pub step: f64,
+    /// How far below the peg's present height the target is while searching, m: the press on
+    /// the face, the outer stiffness times the planner's share of it.
+    pub press: f64,
+    /// The spiral's largest radius, m; past it the spiral starts again from the axis.
+    pub radius: f64,
+    /// High-level steps in which the tip descends less than [`STALL_DROP`] that make a stall.
+    pub stall_steps: usize,
+}
+
+/// A tip that has descended this much since the last mark is moving, not stalled, m.
+pub const STALL_DROP: f64 = 0.0005;
+
+/// Height above the nominal mouth from which the tip comes down slowly, m.
+pub const CONTACT_ZONE: f64 = 0.01;
+
+/// Depth below the nominal mouth beyond which the tip is in a bore, m: the goal at the
+/// planner's speed from there, and no search, which would only press the peg on the wall. A
+/// face on the softest mount the config ships (5e3 N/m) sinks about 1 mm under the press.
+pub const STALL_BAND: f64 = 0.005;
+
+/// The search's progress through one episode.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Search {
+    /// The tip's height when it last descended by [`STALL_DROP`], m.
+    mark: f64,
+    /// High-level steps since then.
+    since: usize,
+    /// The spiral's angle so far, rad (its radius is `pitch θ / 2π`).
+    theta: f64,
+    /// High-level steps spent searching.
+    steps: usize,
 }
 
 /// One episode's staging: the goal the agent knows, the approach over the nominal mouth, and
@@ -111,6 +174,7 @@ pub struct Insertion {
     goal: Isometry3<f64>,
     approach: Isometry3<f64>,
     descending: bool,
+    search: Search,
 }
 
 impl Insertion {
@@ -126,6 +190,12 @@ impl Insertion {
             goal,
             approach,
             descending: false,
+            search: Search {
+                mark: f64::INFINITY,
+                since: 0,
+                theta: 0.0,
+                steps: 0,
+            },
         }
     }
 
@@ -139,6 +209,11 @@ impl Insertion {
         self.descending
     }
 
+    /// High-level steps the planner has spent searching for the hole this episode.
+    pub fn search_steps(&self) -> usize {
+        self.search.steps
+    }
+
     /// The planner's target this step, from the peg's pose by the arms' kinematics (see the
     /// module docs).
     pub fn target(&mut self, p: &InsertionParams, object: &Isometry3<f64>) -> Isometry3<f64> {
@@ -150,11 +225,57 @@ impl Insertion {
             .xy()
             .norm();
         if self.descending || e < p.align_tolerance {
-            return self.goal;
+            return match p.search {
+                Some(search) => self.near_mouth(&search, object, tip_z, mouth_z),
+                None => self.goal,
+            };
         }
         let share = ((e - p.align_tolerance) / p.funnel_width).clamp(0.0, 1.0);
         let mut target = self.approach;
         target.translation.z = mouth_z + half + share * p.approach_clearance;
+        target
+    }
+
+    /// The target of a step that heads for the goal with the search on: the goal itself above
+    /// the contact zone and in the bore; within the zone, the goal's axis a lead below the peg,
+    /// or the spiral's next point once a committed peg has stalled.
+    fn near_mouth(
+        &mut self,
+        s: &SearchParams,
+        object: &Isometry3<f64>,
+        tip_z: f64,
+        mouth_z: f64,
+    ) -> Isometry3<f64> {
+        let st = &mut self.search;
+        if self.descending {
+            if tip_z < st.mark - STALL_DROP {
+                st.mark = tip_z;
+                st.since = 0;
+            } else {
+                st.since += 1;
+            }
+        }
+        if tip_z > mouth_z + CONTACT_ZONE || tip_z < mouth_z - STALL_BAND {
+            return self.goal;
+        }
+        let mut target = self.goal;
+        if !self.descending || st.since < s.stall_steps {
+            target.translation.z = target
+                .translation
+                .z
+                .max(object.translation.z - s.approach_lead);
+            return target;
+        }
+        st.steps += 1;
+        let b = s.pitch / std::f64::consts::TAU;
+        st.theta += s.step / (b * st.theta).hypot(b);
+        if b * st.theta > s.radius {
+            st.theta = 0.0;
+        }
+        let r = b * st.theta;
+        target.translation.x += r * st.theta.cos();
+        target.translation.y += r * st.theta.sin();
+        target.translation.z = object.translation.z - s.press;
         target
     }
 
@@ -262,6 +383,7 @@ mod tests {
             align_tolerance: 0.001,
             funnel_width: 0.002,
             commit_height: 0.001,
+            search: None,
         }
     }
 
@@ -287,6 +409,121 @@ mod tests {
         assert_eq!(stage.target(&p, &above(0.004, 0.1 + 0.05 + 0.0005)), goal);
         assert!(stage.descending());
         assert_eq!(stage.target(&p, &above(0.01, high)), goal);
+    }
+
+    fn searching() -> (InsertionParams, SearchParams) {
+        let search = SearchParams {
+            approach_lead: 0.001,
+            pitch: 0.0015,
+            step: 0.0005,
+            press: 0.002,
+            radius: 0.007,
+            stall_steps: 3,
+        };
+        (
+            InsertionParams {
+                search: Some(search),
+                ..params()
+            },
+            search,
+        )
+    }
+
+    #[test]
+    fn the_search_slows_the_descent_through_the_contact_zone_only() {
+        let (p, s) = searching();
+        let mouth = Vector3::new(0.5, 0.0, 0.1);
+        let goal = Isometry3::translation(0.5, 0.0, 0.1 - 0.03 + 0.05 - 0.03);
+        let mut stage = Insertion::new(&p, goal, &mouth);
+        let at = |tip_above: f64| Isometry3::translation(0.5, 0.0, 0.1 + 0.05 + tip_above);
+        // Aligned, above the zone: the goal at the planner's speed.
+        assert_eq!(stage.target(&p, &at(0.02)), goal);
+        // Within the zone, above the mouth and below it: a lead under the peg, on the axis.
+        for tip in [0.005, 0.0005, -0.001, -0.0045] {
+            let t = stage.target(&p, &at(tip));
+            assert_eq!(t.translation.vector.xy(), goal.translation.vector.xy());
+            assert!((t.translation.z - (at(tip).translation.z - s.approach_lead)).abs() < 1e-12);
+            assert_eq!(stage.search_steps(), 0);
+        }
+        // In the bore: the goal again.
+        assert_eq!(stage.target(&p, &at(-0.006)), goal);
+    }
+
+    #[test]
+    fn a_peg_stalled_on_the_face_spirals_out_at_the_pitch_and_stops_when_it_drops() {
+        let (p, s) = searching();
+        let mouth = Vector3::new(0.5, 0.0, 0.1);
+        let goal = Isometry3::translation(0.5, 0.0, 0.1 - 0.03 + 0.05 - 0.03);
+        let mut stage = Insertion::new(&p, goal, &mouth);
+        let face = Isometry3::translation(0.5, 0.0, 0.1 + 0.05);
+        // Committed on the face, not descending: the first step marks the height; the spiral
+        // begins `stall_steps` steps after it.
+        for _ in 0..s.stall_steps {
+            let t = stage.target(&p, &face);
+            assert_eq!(t.translation.vector.xy(), goal.translation.vector.xy());
+        }
+        let mut prev = goal.translation.vector;
+        let mut turns = 0.0;
+        let mut last_angle = 0.0f64;
+        for k in 1..=200 {
+            let t = stage.target(&p, &face);
+            assert_eq!(stage.search_steps(), k);
+            let off = t.translation.vector - goal.translation.vector;
+            // Pressing a fixed depth below the peg, stepping `step` along the spiral.
+            assert!((t.translation.z - (face.translation.z - s.press)).abs() < 1e-12);
+            assert!(
+                (t.translation.vector - prev).xy().norm() < 1.5 * s.step,
+                "step {k}"
+            );
+            prev = t.translation.vector;
+            // Radius = pitch × turns: one pitch further out per revolution.
+            let angle = off.y.atan2(off.x);
+            if last_angle < 0.0 && angle >= 0.0 {
+                turns += 1.0;
+            }
+            last_angle = angle;
+            let r = off.xy().norm();
+            assert!(r <= s.radius + 1e-12);
+            if turns >= 1.0 {
+                assert!(
+                    r > s.pitch * (turns - 0.5) - 1e-9,
+                    "step {k}: r {r} after {turns} turns"
+                );
+            }
+        }
+        assert!(turns >= 3.0, "{turns} turns");
+        // The tip drops into the hole: the goal, and no more search steps.
+        let dropped = Isometry3::translation(0.5, 0.0, 0.1 + 0.05 - 0.002);
+        assert_eq!(stage.target(&p, &dropped), {
+            let mut t = goal;
+            t.translation.z = dropped.translation.z - s.approach_lead;
+            t
+        });
+        assert_eq!(stage.search_steps(), 200);
+    }
+
+    #[test]
+    fn the_spiral_starts_again_from_the_axis_past_its_radius() {
+        let (p, s) = searching();
+        let mouth = Vector3::new(0.5, 0.0, 0.1);
+        let goal = Isometry3::translation(0.5, 0.0, 0.1 - 0.03 + 0.05 - 0.03);
+        let mut stage = Insertion::new(&p, goal, &mouth);
+        let face = Isometry3::translation(0.5, 0.0, 0.1 + 0.05);
+        let mut radii = Vec::new();
+        for _ in 0..2000 {
+            let t = stage.target(&p, &face);
+            radii.push((t.translation.vector - goal.translation.vector).xy().norm());
+        }
+        let max = radii.iter().copied().fold(0.0, f64::max);
+        assert!(
+            max <= s.radius && max > s.radius - s.pitch,
+            "max radius {max}"
+        );
+        let restarts = radii
+            .windows(2)
+            .filter(|w| w[1] < w[0] - s.radius / 2.0)
+            .count();
+        assert!(restarts >= 1, "the spiral never restarted");
     }
 
     #[test]

@@ -11,7 +11,9 @@
 //! under `<out>/runs/` in that layout, curves and policies, so that it can be made again from
 //! the results folder alone (`lac report --runs results/runs`). An
 //! algorithm without runs is reported as not trained, never left out silently. Beside them, and
-//! in none of the paper's claims, LAC trained with hole errors (`lac-hole-error.toml`).
+//! in none of the paper's claims, LAC trained with hole errors (`lac-hole-error.toml`) and LAC's
+//! own checkpoints under the planner's spiral search (`lac-search.toml`, whose `run.name` is
+//! LAC's).
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -39,7 +41,10 @@ const ALGORITHMS: [(&str, &str); 5] = [
 
 /// Beyond the paper: variants it does not train, reported beside its five but in none of its
 /// claims.
-const BEYOND: [(&str, &str); 1] = [("LAC trained with hole errors", "lac-hole-error.toml")];
+const BEYOND: [(&str, &str); 2] = [
+    ("LAC trained with hole errors", "lac-hole-error.toml"),
+    ("LAC with the planner's search", "lac-search.toml"),
+];
 
 /// The algorithms the paper tests for generalisation (V.B): LAC and its two ablations.
 const GENERALISATION: [&str; 3] = ["LAC", "LAC w/ fixed Imp", "LAC w/o LSTM"];

@@ -355,6 +355,31 @@ pub struct ControllerConfig {
     pub planner_kd: f64,
     /// Speed limit of the PD position planner, m/s.
     pub planner_max_speed: f64,
+    /// What the planner does when the committed peg stalls on the hole's face (not in the
+    /// paper: `off`).
+    pub planner_search: PlannerSearch,
+    /// Speed of the searching planner's descent through the 10 mm above the mouth, m/s.
+    pub search_approach_speed: f64,
+    /// Radial distance between the search spiral's turns, m.
+    pub search_pitch: f64,
+    /// Speed along the search spiral, m/s.
+    pub search_speed: f64,
+    /// How far below the peg's height the planner's target presses while searching, m.
+    pub search_press: f64,
+    /// The search spiral's largest radius, m.
+    pub search_radius: f64,
+    /// Time without descending that makes a stall, s; at least one high-level step.
+    pub search_stall_time: f64,
+}
+
+/// What the planner does when the committed peg stalls on the hole's face.
+#[derive(Deserialize, Debug, Clone, Copy, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum PlannerSearch {
+    /// Keeps heading for the goal (the paper's planner).
+    Off,
+    /// Walks an Archimedean spiral around the nominal axis (`controller::insertion`).
+    Spiral,
 }
 
 /// `[sim]`: the physics simulation.
@@ -627,6 +652,13 @@ fn check_controller(c: &Check<'_>, controller: &ControllerConfig) -> Result<(), 
         planner_kp,
         planner_kd,
         planner_max_speed,
+        planner_search: _,
+        search_approach_speed,
+        search_pitch,
+        search_speed,
+        search_press,
+        search_radius,
+        search_stall_time,
     } = *controller;
     let (mass, damping, stiffness) = (
         left_open(0.0, 1e3),
@@ -659,7 +691,17 @@ fn check_controller(c: &Check<'_>, controller: &ControllerConfig) -> Result<(), 
     c.range("max_step", max_step, left_open(0.0, 0.05))?;
     c.range("planner_kp", planner_kp, left_open(0.0, 1.0))?;
     c.range("planner_kd", planner_kd, closed(0.0, 1.0))?;
-    c.range("planner_max_speed", planner_max_speed, left_open(0.0, 1.0))
+    c.range("planner_max_speed", planner_max_speed, left_open(0.0, 1.0))?;
+    c.range(
+        "search_approach_speed",
+        search_approach_speed,
+        left_open(0.0, 1.0),
+    )?;
+    c.range("search_pitch", search_pitch, left_open(0.0, 0.05))?;
+    c.range("search_speed", search_speed, left_open(0.0, 1.0))?;
+    c.range("search_press", search_press, closed(0.0, 0.05))?;
+    c.range("search_radius", search_radius, left_open(0.0, 0.1))?;
+    c.range("search_stall_time", search_stall_time, left_open(0.0, 10.0))
 }
 
 fn check_sim(c: &Check<'_>, sim: &SimConfig, task: &TaskConfig) -> Result<(), ConfigError> {
@@ -1088,6 +1130,11 @@ mod tests {
                 "`sim.friction` = NaN is out of range: allowed [0, 2]",
             ),
             (
+                "search_pitch =",
+                "search_pitch = 0.0",
+                "`controller.search_pitch` = 0 is out of range: allowed (0, 0.05]",
+            ),
+            (
                 "actor_hidden =",
                 "actor_hidden = [256, 0]",
                 "`sac.actor_hidden[1]` = 0 is out of range: allowed [1, 4096]",
@@ -1202,6 +1249,19 @@ mod tests {
             (1.0, 1.0)
         );
         assert_eq!((&eq12.sac, &eq12.sim), (&lac.sac, &lac.sim));
+        // The search runs LAC's checkpoints: the same run, networks and task, its planner only.
+        assert_eq!(lac.controller.planner_search, PlannerSearch::Off);
+        let search = load_named("lac-search.toml");
+        assert_eq!(search.controller.planner_search, PlannerSearch::Spiral);
+        assert_eq!(
+            (&search.run, &search.task, &search.sim, &search.sac),
+            (&lac.run, &lac.task, &lac.sim, &lac.sac)
+        );
+        let planner_only = ControllerConfig {
+            planner_search: PlannerSearch::Off,
+            ..search.controller.clone()
+        };
+        assert_eq!(planner_only, lac.controller);
         for c in [&td3, &sac, &fixed, &no_lstm] {
             assert_ne!(c.run.name, lac.run.name);
             assert_eq!(

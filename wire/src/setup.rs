@@ -1,11 +1,12 @@
 //! From the validated config to the controller's own parameter types, converted by hand here so
 //! the controller stays free of serde and of this crate.
 
-use crate::config::{Config, DenseRewardForm, ImpedanceScale, OuterImpedanceMode};
+use crate::config::{Config, DenseRewardForm, ImpedanceScale, OuterImpedanceMode, PlannerSearch};
 use controller::action::{self, ActionMap, Bounds, OuterImpedance};
 use controller::double_loop::DoubleLoopParams;
 use controller::grasp::ObjectModel;
 use controller::impedance::ImpedanceParams;
+use controller::insertion::SearchParams;
 use controller::layout::DualArmLayout;
 use controller::planner::PlannerParams;
 use controller::task::{DenseReward, RewardParams};
@@ -80,6 +81,23 @@ pub fn double_loop_params(cfg: &Config) -> DoubleLoopParams {
             kd: c.planner_kd,
             max_step: c.planner_max_speed / high,
         },
+    }
+}
+
+/// The planner's search for a hole off its nominal place, or `None` with it off.
+pub fn search_params(cfg: &Config) -> Option<SearchParams> {
+    let c = &cfg.controller;
+    let high = f64::from(cfg.task.high_level_hz);
+    match c.planner_search {
+        PlannerSearch::Off => None,
+        PlannerSearch::Spiral => Some(SearchParams {
+            approach_lead: c.search_approach_speed / high / c.planner_kp,
+            pitch: c.search_pitch,
+            step: c.search_speed / high,
+            press: c.search_press,
+            radius: c.search_radius,
+            stall_steps: ((c.search_stall_time * high).round() as usize).max(1),
+        }),
     }
 }
 
