@@ -437,7 +437,12 @@ fn write_figures(
         let bands: Vec<Band<'_>> = results
             .iter()
             .enumerate()
-            .filter(|(_, a)| !a.return_band.is_empty())
+            // A variant that runs another's checkpoints (the search runs LAC's) trained as that
+            // one did: its curve would be drawn over the other's.
+            .filter(|(i, a)| {
+                !a.return_band.is_empty()
+                    && !results[..*i].iter().any(|b| b.run_name == a.run_name)
+            })
             .map(|(i, a)| Band {
                 label: &labels[i],
                 points: if success {
