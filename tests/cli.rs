@@ -365,6 +365,10 @@ fn report_evaluates_the_runs_it_finds_and_says_what_is_missing() {
             "{figure} in the report"
         );
     }
+    // The search runs LAC's checkpoints: LAC's curve is drawn once, under LAC's name.
+    let svg = std::fs::read_to_string(out.join("figures/training-success.svg")).expect("svg");
+    assert!(svg.contains("LAC (2 seeds)"), "LAC's band in the legend");
+    assert!(!svg.contains("planner"), "a second copy of LAC's curve");
 }
 
 #[test]

@@ -440,8 +440,7 @@ fn write_figures(
             // A variant that runs another's checkpoints (the search runs LAC's) trained as that
             // one did: its curve would be drawn over the other's.
             .filter(|(i, a)| {
-                !a.return_band.is_empty()
-                    && !results[..*i].iter().any(|b| b.run_name == a.run_name)
+                !a.return_band.is_empty() && !results[..*i].iter().any(|b| b.run_name == a.run_name)
             })
             .map(|(i, a)| Band {
                 label: &labels[i],
