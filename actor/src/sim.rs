@@ -25,6 +25,15 @@
 //!   cylinder-cuboid manifolds (which approximate the peg's end faces by squares) gave the peg,
 //!   hovering 6 mm above the rim, a 3 mm deep contact with a sideways normal and a 100 N kick
 //!   in 5 of 12 hole-error episodes.
+//! - Known limit, the same pair at rest: a peg resting on the face of a hole off by more than
+//!   the clearance (its bottom overhanging a wall cuboid by about 2 mm) is now and then given,
+//!   within one substep, a contact with the overhung cuboid as deep as the overhang (2.15 mm)
+//!   along the wall's inner normal. The solver pushes that out in a substep or two: the 1 kg
+//!   block jumps to about 0.5 m/s and the mount's damping reads 50-120 N sideways, past F_max.
+//!   Most hole-error episodes that end at F_max end so, whatever the policy. This is the class
+//!   of parry's cylinder-cuboid EPA normals (dimforge/rapier#305). Softer contacts, a heavier
+//!   or rotation-locked block, wedge or chamfered wall pieces, a rounded peg and a mesh face
+//!   did not remove it.
 //! - Solver: a physics step is [`SceneParams::substeps`] rapier steps of `dt / substeps`, each
 //!   one rapier substep of [`SceneParams::pgs_iterations`] iterations. Substepping here rather
 //!   than with rapier's `num_solver_iterations` lets the force sensors average every substep's
