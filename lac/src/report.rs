@@ -12,8 +12,7 @@
 //! the results folder alone (`lac report --runs results/runs`). An
 //! algorithm without runs is reported as not trained, never left out silently. Beside them, and
 //! in none of the paper's claims, LAC trained with hole errors (`lac-hole-error.toml`) and LAC's
-//! own checkpoints under the planner's spiral search (`lac-search.toml`, whose `run.name` is
-//! LAC's).
+//! own checkpoints under the planner's spiral search (`lac-search.toml`).
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -40,10 +39,15 @@ const ALGORITHMS: [(&str, &str); 5] = [
 ];
 
 /// Beyond the paper: variants it does not train, reported beside its five but in none of its
-/// claims.
-const BEYOND: [(&str, &str); 2] = [
-    ("LAC trained with hole errors", "lac-hole-error.toml"),
-    ("LAC with the planner's search", "lac-search.toml"),
+/// claims; the third field names the algorithm whose checkpoints a variant runs when it has
+/// none of its own (the search is a planner change: it runs LAC's).
+const BEYOND: [(&str, &str, Option<&str>); 2] = [
+    ("LAC trained with hole errors", "lac-hole-error.toml", None),
+    (
+        "LAC with the planner's search",
+        "lac-search.toml",
+        Some("lac.toml"),
+    ),
 ];
 
 /// The algorithms the paper tests for generalisation (V.B): LAC and its two ablations.
@@ -182,11 +186,25 @@ pub fn run(args: &ReportArgs, config: Option<&Path>) -> Result<ExitCode> {
     };
     let mut results = Vec::new();
     let mut trace = None;
-    for (name, file) in ALGORITHMS.into_iter().chain(BEYOND) {
+    let all = ALGORITHMS
+        .into_iter()
+        .map(|(name, file)| (name, file, None))
+        .chain(BEYOND);
+    for (name, file, runs_of) in all {
         let path = config_dir.join(file);
         let cfg = lac_wire::config::load(&path)
             .with_context(|| format!("the config of {name}, {}", path.display()))?;
-        let runs = find_runs(&args.runs.join(&cfg.run.name))?;
+        let run_name = match runs_of {
+            Some(other) => {
+                let path = config_dir.join(other);
+                lac_wire::config::load(&path)
+                    .with_context(|| format!("the config of {name}'s runs, {}", path.display()))?
+                    .run
+                    .name
+            }
+            None => cfg.run.name.clone(),
+        };
+        let runs = find_runs(&args.runs.join(&run_name))?;
         let curves: Vec<&Vec<EvalRow>> = runs.iter().filter_map(|r| r.curve.as_ref()).collect();
         let band_of = |metric: crate::cli::PlotMetric| -> Result<Vec<BandPoint>> {
             let series: Vec<Series> = curves
@@ -246,7 +264,7 @@ pub fn run(args: &ReportArgs, config: Option<&Path>) -> Result<ExitCode> {
             name,
             in_paper: ALGORITHMS.iter().any(|a| a.0 == name),
             config: path,
-            run_name: cfg.run.name.clone(),
+            run_name,
             runs,
             scenarios,
             return_band,

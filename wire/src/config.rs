@@ -1249,13 +1249,15 @@ mod tests {
             (1.0, 1.0)
         );
         assert_eq!((&eq12.sac, &eq12.sim), (&lac.sac, &lac.sim));
-        // The search runs LAC's checkpoints: the same run, networks and task, its planner only.
+        // The search runs LAC's checkpoints: the same networks and task, its planner only, and
+        // a run of its own so that training with it never writes into LAC's.
         assert_eq!(lac.controller.planner_search, PlannerSearch::Off);
         let search = load_named("lac-search.toml");
         assert_eq!(search.controller.planner_search, PlannerSearch::Spiral);
+        assert_ne!(search.run.name, lac.run.name);
         assert_eq!(
-            (&search.run, &search.task, &search.sim, &search.sac),
-            (&lac.run, &lac.task, &lac.sim, &lac.sac)
+            (&search.task, &search.sim, &search.sac),
+            (&lac.task, &lac.sim, &lac.sac)
         );
         let planner_only = ControllerConfig {
             planner_search: PlannerSearch::Off,
