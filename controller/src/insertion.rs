@@ -387,12 +387,18 @@ mod tests {
         }
     }
 
+    /// An episode over a mouth at (0.5, 0, 0.1) with a 50 mm peg half-length: the staging and
+    /// its fully inserted goal.
+    fn over_the_hole(p: &InsertionParams) -> (Insertion, Isometry3<f64>) {
+        let mouth = Vector3::new(0.5, 0.0, 0.1);
+        let goal = Isometry3::translation(0.5, 0.0, 0.1 - 0.03 + 0.05 - 0.03);
+        (Insertion::new(p, goal, &mouth), goal)
+    }
+
     #[test]
     fn the_funnel_falls_with_the_distance_from_the_axis_then_commits() {
         let p = params();
-        let mouth = Vector3::new(0.5, 0.0, 0.1);
-        let goal = Isometry3::translation(0.5, 0.0, 0.1 - 0.03 + 0.05 - 0.03);
-        let mut stage = Insertion::new(&p, goal, &mouth);
+        let (mut stage, goal) = over_the_hole(&p);
         let above = |e: f64, z: f64| Isometry3::translation(0.5 + e, 0.0, z);
         let high = 0.1 + 0.05 + 0.02;
         // Far off the axis: the full clearance over the mouth.
@@ -432,9 +438,7 @@ mod tests {
     #[test]
     fn the_search_slows_the_descent_through_the_contact_zone_only() {
         let (p, s) = searching();
-        let mouth = Vector3::new(0.5, 0.0, 0.1);
-        let goal = Isometry3::translation(0.5, 0.0, 0.1 - 0.03 + 0.05 - 0.03);
-        let mut stage = Insertion::new(&p, goal, &mouth);
+        let (mut stage, goal) = over_the_hole(&p);
         let at = |tip_above: f64| Isometry3::translation(0.5, 0.0, 0.1 + 0.05 + tip_above);
         // Aligned, above the zone: the goal at the planner's speed.
         assert_eq!(stage.target(&p, &at(0.02)), goal);
@@ -452,9 +456,7 @@ mod tests {
     #[test]
     fn a_peg_stalled_on_the_face_spirals_out_at_the_pitch_and_stops_when_it_drops() {
         let (p, s) = searching();
-        let mouth = Vector3::new(0.5, 0.0, 0.1);
-        let goal = Isometry3::translation(0.5, 0.0, 0.1 - 0.03 + 0.05 - 0.03);
-        let mut stage = Insertion::new(&p, goal, &mouth);
+        let (mut stage, goal) = over_the_hole(&p);
         let face = Isometry3::translation(0.5, 0.0, 0.1 + 0.05);
         // Committed on the face, not descending: the first step marks the height; the spiral
         // begins `stall_steps` steps after it.
@@ -505,9 +507,7 @@ mod tests {
     #[test]
     fn the_spiral_starts_again_from_the_axis_past_its_radius() {
         let (p, s) = searching();
-        let mouth = Vector3::new(0.5, 0.0, 0.1);
-        let goal = Isometry3::translation(0.5, 0.0, 0.1 - 0.03 + 0.05 - 0.03);
-        let mut stage = Insertion::new(&p, goal, &mouth);
+        let (mut stage, goal) = over_the_hole(&p);
         let face = Isometry3::translation(0.5, 0.0, 0.1 + 0.05);
         let mut radii = Vec::new();
         for _ in 0..2000 {
