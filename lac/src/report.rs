@@ -39,8 +39,8 @@ const ALGORITHMS: [(&str, &str); 5] = [
 ];
 
 /// Beyond the paper: variants it does not train, reported beside its five but in none of its
-/// claims; the third field names the algorithm whose checkpoints a variant runs when it has
-/// none of its own (the search is a planner change: it runs LAC's).
+/// claims; the third field names the config whose runs (`run.name`) a variant evaluates instead
+/// of its own (the search is a planner change: it runs LAC's checkpoints).
 const BEYOND: [(&str, &str, Option<&str>); 2] = [
     ("LAC trained with hole errors", "lac-hole-error.toml", None),
     (
