@@ -141,7 +141,9 @@ pub fn relu_backward(dy: &mut [f32], y: &[f32]) {
 /// `out[r, :] = bias[r] + Σ_k w[r, k] z[k, :]` for `m` output rows over `n` columns, where
 /// rows of `out` and `z` are `out_rs` and `z_rs` apart and `w: [m, k]` is row-major: the
 /// LSTM's products in its batch-minor layout, where the batch is the vector dimension. A tile of
-/// 2 rows × 128 columns (16 registers) accumulates while each `z` row is loaded once for both.
+/// 2 rows accumulates in registers while each `z` row is loaded once for both: 128 columns
+/// (16 of AVX-512's 32 registers) or, with AVX2's 16 registers, 32 columns (8 registers; a
+/// 128-column tile there spills every accumulator and runs 2.5x slower).
 #[allow(clippy::too_many_arguments)]
 pub fn affine_cols_major(
     out: &mut [f32],
@@ -170,17 +172,24 @@ pub fn affine_cols_major(
         bias.is_none_or(|b| b.len() >= m),
         "affine_cols_major: bias too short"
     );
+    let wide = wide_registers();
     vectorized(
         #[inline(always)]
         || {
             let mut b0 = 0;
-            while b0 + 128 <= n {
-                cm_rows::<128>(out, out_rs, w, z, z_rs, bias, m, k, b0);
-                b0 += 128;
+            if wide {
+                while b0 + 128 <= n {
+                    cm_rows::<128>(out, out_rs, w, z, z_rs, bias, m, k, b0);
+                    b0 += 128;
+                }
             }
-            while b0 + 16 <= n {
-                cm_rows::<16>(out, out_rs, w, z, z_rs, bias, m, k, b0);
-                b0 += 16;
+            while b0 + 32 <= n {
+                cm_rows::<32>(out, out_rs, w, z, z_rs, bias, m, k, b0);
+                b0 += 32;
+            }
+            while b0 + 8 <= n {
+                cm_rows::<8>(out, out_rs, w, z, z_rs, bias, m, k, b0);
+                b0 += 8;
             }
             while b0 < n {
                 cm_rows::<1>(out, out_rs, w, z, z_rs, bias, m, k, b0);
@@ -188,6 +197,18 @@ pub fn affine_cols_major(
             }
         },
     );
+}
+
+/// Whether [`vectorized`] runs on 32 registers of 16 lanes (pulp's x86-64-v4, AVX-512).
+fn wide_registers() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        pulp::x86::V4::try_new().is_some()
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
 }
 
 /// Columns `b0..b0 + NB` of every row of [`affine_cols_major`], two rows at a time.

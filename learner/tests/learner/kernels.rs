@@ -77,12 +77,13 @@ fn an_overlapping_mutable_view_is_refused() {
 fn the_batch_minor_affine_kernel_matches_plain_loops() {
     let mut rng = Rng::seed_from(2);
     // (rows m, depth k, columns n, row stride of z and out): the LSTM's shapes, a remainder row,
-    // column blocks of 128, 16 and 1, and strided rows.
+    // column blocks of 128 (AVX-512), 32, 8 and 1 (171 = 128 + 32 + 8 + 3), and strided rows.
     for &(m, k, n, stride) in &[
         (64, 19, 128, 3200),
         (16, 64, 128, 128),
-        (5, 3, 150, 150),
+        (5, 3, 171, 171),
         (3, 8, 7, 20),
+        (2, 5, 47, 60),
     ] {
         let w = normals(&mut rng, m * k);
         let z = normals(&mut rng, (k - 1) * stride + n);
