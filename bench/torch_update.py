@@ -1,18 +1,21 @@
 """Times the LAC learner's update in PyTorch: the same networks, batch and algorithm as the Rust
 learner (learner/src/learner.rs), float32, one thread.
 
-Run by `learner::bench::torch_update_rate` (which feeds this file to Python on standard input
-with the learner's shapes and hyperparameters), or by hand:
+Run by `learner::bench` (which passes this file to `python -c` with the learner's shapes and
+hyperparameters), or by hand:
 
     bench/.venv/bin/python bench/torch_update.py --seconds 5
 
-Prints one JSON line: {"torch_updates_per_s": ..., "updates": ..., "torch_version": ...}.
+Prints one JSON line: {"torch_updates_per_s": ..., "updates": ..., "torch_version": ...}. With
+`--serve` it times one such round for every line read from standard input instead, after one
+set-up and warm-up, so that the Rust bench can alternate rounds of its own with PyTorch's.
 """
 
 import argparse
 import copy
 import json
 import math
+import sys
 import time
 
 import torch
@@ -46,6 +49,7 @@ def parse():
     p.add_argument("--gamma", type=float, default=0.995)
     p.add_argument("--polyak", type=float, default=0.995)
     p.add_argument("--seconds", type=float, default=5.0)
+    p.add_argument("--serve", action="store_true")
     return p.parse_args()
 
 
@@ -184,20 +188,27 @@ def main():
             if not sac:
                 polyak(actor, ta, a.polyak)
 
+    def timed_round():
+        start, updates = time.perf_counter(), 0
+        while updates == 0 or time.perf_counter() - start < a.seconds:
+            update()
+            updates += 1
+        elapsed = time.perf_counter() - start
+        print(json.dumps({
+            "torch_updates_per_s": updates / elapsed,
+            "updates": updates,
+            "seconds": elapsed,
+            "torch_version": torch.__version__,
+            "threads": torch.get_num_threads(),
+        }), flush=True)
+
     for _ in range(5):
         update()
-    start, updates = time.perf_counter(), 0
-    while updates == 0 or time.perf_counter() - start < a.seconds:
-        update()
-        updates += 1
-    elapsed = time.perf_counter() - start
-    print(json.dumps({
-        "torch_updates_per_s": updates / elapsed,
-        "updates": updates,
-        "seconds": elapsed,
-        "torch_version": torch.__version__,
-        "threads": torch.get_num_threads(),
-    }))
+    if a.serve:
+        for _ in sys.stdin:
+            timed_round()
+    else:
+        timed_round()
 
 
 if __name__ == "__main__":

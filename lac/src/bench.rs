@@ -211,7 +211,7 @@ fn env(args: &BenchArgs, config: Option<&std::path::Path>) -> Result<ExitCode> {
 /// `lac bench learner`: LAC updates per second (SAC, LSTM encoder, the task's shapes, Table I
 /// sizes, one thread unless `--threads`), beside PyTorch on the identical update in the same run
 /// when a Python with torch is found (`$LAC_TORCH_PYTHON`, `bench/.venv`, or `python3`; see
-/// `bench/setup_torch.sh`).
+/// `bench/setup_torch.sh`), the two alternating in `--rounds` rounds.
 fn learner(args: &BenchArgs, config: Option<&std::path::Path>) -> Result<ExitCode> {
     let path = config_file::locate(config)?;
     let cfg = lac_wire::config::load(&path)?;
@@ -221,7 +221,7 @@ fn learner(args: &BenchArgs, config: Option<&std::path::Path>) -> Result<ExitCod
     params.critic_burn_in = 0;
     let spaces = PegInHoleEnv::new(EnvParams::from_config(&cfg, Scenario::NOMINAL)).spaces();
     let seconds = args.seconds.unwrap_or(10.0);
-    let comparison = learner::bench::compare(&params, spaces, seconds)?;
+    let comparison = learner::bench::compare(&params, spaces, seconds, args.rounds.unwrap_or(5))?;
     let mut report = comparison.to_json();
     report["target"] = "learner".into();
     report["batch_size"] = params.batch_size.into();

@@ -245,6 +245,10 @@ pub struct BenchArgs {
     /// Threads for the learner's update (learner, default 1).
     #[arg(long)]
     pub threads: Option<usize>,
+    /// Rounds the learner's `--seconds` are split into, alternating with PyTorch's (learner,
+    /// default 5): each figure is the median round, so a slow phase of the machine hits both.
+    #[arg(long)]
+    pub rounds: Option<usize>,
     /// Episodes of each kind, without and with hot-swaps (bridge, default 3).
     #[arg(long)]
     pub episodes: Option<usize>,

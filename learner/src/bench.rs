@@ -1,9 +1,12 @@
 //! Timing the update: this crate's, and PyTorch's on the identical update in the same run.
 //!
-//! [`update_rate`] times [`Learner::update`] on random transitions at the given shapes.
-//! [`torch_update_rate`] runs `bench/torch_update.py` (embedded in this crate, fed to Python on
-//! standard input) with the same shapes and hyperparameters on one thread and reads its JSON
-//! line. A Python with torch comes from `bench/setup_torch.sh`, which makes `bench/.venv`:
+//! [`UpdateTimer`] times [`Learner::update`] on random transitions at the given shapes.
+//! [`TorchSession`] runs `bench/torch_update.py --serve` (embedded in this crate, passed to
+//! `python -c`) with the same shapes and hyperparameters on one thread; it answers each request
+//! with one timed round as a JSON line. [`compare`] alternates rounds of the two, because on a
+//! shared machine the speed of a core drifts by a third within a minute (measured here), and a
+//! slow phase that fell on one side only would move the ratio by as much. A Python with torch
+//! comes from `bench/setup_torch.sh`, which makes `bench/.venv`:
 //! `python3 -m venv bench/.venv && bench/.venv/bin/pip install torch numpy`.
 
 use std::io::Write;
@@ -71,6 +74,62 @@ pub fn random_replay(spaces: Spaces, len: usize, seed: u64) -> ReplayBuffer {
     replay
 }
 
+/// A fresh learner timing its updates on minibatches of random transitions, round after round.
+#[derive(Debug)]
+pub struct UpdateTimer {
+    learner: Learner,
+    replay: ReplayBuffer,
+    batch: Batch,
+    rng: Rng,
+    threads: usize,
+}
+
+impl UpdateTimer {
+    /// A learner for `params` and `spaces`, after a few untimed warm-up updates.
+    ///
+    /// # Errors
+    /// Invalid parameters, or a numeric failure of a warm-up update.
+    pub fn new(params: &LearnerParams, spaces: Spaces) -> Result<Self, LearnerError> {
+        let mut timer = Self {
+            learner: Learner::new(params, spaces, 1)?,
+            replay: random_replay(spaces, 4096.max(params.batch_size), 2),
+            batch: Batch::zeros(params.batch_size, &spaces),
+            rng: Rng::seed_from(3),
+            threads: params.threads.max(1),
+        };
+        for _ in 0..3 {
+            timer.update()?;
+        }
+        Ok(timer)
+    }
+
+    fn update(&mut self) -> Result<(), LearnerError> {
+        self.replay.sample(&mut self.rng, &mut self.batch);
+        self.learner.update(&self.batch).map(|_| ())
+    }
+
+    /// Times updates for about `seconds` (at least one).
+    ///
+    /// # Errors
+    /// A numeric failure of an update.
+    pub fn run(&mut self, seconds: f64) -> Result<UpdateRate, LearnerError> {
+        let start = Instant::now();
+        let mut updates = 0u64;
+        let mut elapsed = 0.0;
+        while updates == 0 || elapsed < seconds {
+            self.update()?;
+            updates += 1;
+            elapsed = start.elapsed().as_secs_f64();
+        }
+        Ok(UpdateRate {
+            updates,
+            seconds: elapsed,
+            updates_per_s: updates as f64 / elapsed,
+            threads: self.threads,
+        })
+    }
+}
+
 /// Times updates of a fresh learner for `params` and `spaces` for about `seconds` (after a few
 /// untimed warm-up updates), on minibatches drawn from random transitions.
 ///
@@ -81,29 +140,7 @@ pub fn update_rate(
     spaces: Spaces,
     seconds: f64,
 ) -> Result<UpdateRate, LearnerError> {
-    let mut learner = Learner::new(params, spaces, 1)?;
-    let replay = random_replay(spaces, 4096.max(params.batch_size), 2);
-    let mut batch = Batch::zeros(params.batch_size, &spaces);
-    let mut rng = Rng::seed_from(3);
-    for _ in 0..3 {
-        replay.sample(&mut rng, &mut batch);
-        learner.update(&batch)?;
-    }
-    let start = Instant::now();
-    let mut updates = 0u64;
-    let mut elapsed = 0.0;
-    while updates == 0 || elapsed < seconds {
-        replay.sample(&mut rng, &mut batch);
-        learner.update(&batch)?;
-        updates += 1;
-        elapsed = start.elapsed().as_secs_f64();
-    }
-    Ok(UpdateRate {
-        updates,
-        seconds: elapsed,
-        updates_per_s: updates as f64 / elapsed,
-        threads: params.threads.max(1),
-    })
+    UpdateTimer::new(params, spaces)?.run(seconds)
 }
 
 /// What PyTorch reported for the identical update.
@@ -192,6 +229,108 @@ pub fn torch_args(params: &LearnerParams, spaces: Spaces, seconds: f64) -> Vec<S
     .collect()
 }
 
+/// `bench/torch_update.py --serve` running in Python: built and warmed up once, it times one
+/// round of PyTorch's identical update (one thread) per [`round`](Self::round).
+#[derive(Debug)]
+pub struct TorchSession {
+    python: PathBuf,
+    child: std::process::Child,
+    stdin: std::process::ChildStdin,
+    stdout: std::io::BufReader<std::process::ChildStdout>,
+}
+
+impl TorchSession {
+    /// Starts the script with `python` (as `python -c`), rounds of about `seconds` each.
+    ///
+    /// # Errors
+    /// Python cannot be started.
+    pub fn start(
+        python: &Path,
+        params: &LearnerParams,
+        spaces: Spaces,
+        seconds: f64,
+    ) -> Result<Self, BenchError> {
+        let spawn_error = |source| BenchError::Spawn {
+            python: python.to_owned(),
+            source,
+        };
+        let mut child = Command::new(python)
+            .arg("-c")
+            .arg(TORCH_UPDATE_PY)
+            .args(torch_args(params, spaces, seconds))
+            .arg("--serve")
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .map_err(spawn_error)?;
+        let (stdin, stdout) = (child.stdin.take(), child.stdout.take());
+        let (Some(stdin), Some(stdout)) = (stdin, stdout) else {
+            return Err(BenchError::Output("no pipes to the script".into()));
+        };
+        Ok(Self {
+            python: python.to_owned(),
+            child,
+            stdin,
+            stdout: std::io::BufReader::new(stdout),
+        })
+    }
+
+    /// Times one round.
+    ///
+    /// # Errors
+    /// The script failed (its standard error's end is in the error), or printed no result.
+    pub fn round(&mut self) -> Result<TorchRate, BenchError> {
+        use std::io::BufRead;
+        let mut line = String::new();
+        let asked = self
+            .stdin
+            .write_all(b"round\n")
+            .and_then(|()| self.stdin.flush());
+        let read = asked.and_then(|()| self.stdout.read_line(&mut line));
+        if read.is_err() || line.is_empty() {
+            return Err(self.failure());
+        }
+        let v: serde_json::Value = serde_json::from_str(line.trim())
+            .map_err(|e| BenchError::Output(format!("{e}: {}", line.trim())))?;
+        let rate = v["torch_updates_per_s"]
+            .as_f64()
+            .ok_or_else(|| BenchError::Output(line.trim().to_owned()))?;
+        Ok(TorchRate {
+            updates_per_s: rate,
+            updates: v["updates"].as_u64().unwrap_or(0),
+            torch_version: v["torch_version"].as_str().unwrap_or("").to_owned(),
+        })
+    }
+
+    /// Why the script stopped answering: its exit status and the end of its standard error.
+    fn failure(&mut self) -> BenchError {
+        use std::io::Read;
+        let _ = self.child.kill();
+        let status = match self.child.wait() {
+            Ok(status) => status.to_string(),
+            Err(e) => format!("{} did not exit: {e}", self.python.display()),
+        };
+        let mut stderr = String::new();
+        if let Some(mut err) = self.child.stderr.take() {
+            let _ = err.read_to_string(&mut stderr);
+        }
+        let lines: Vec<&str> = stderr.lines().collect();
+        let tail = lines[lines.len().saturating_sub(5)..].join("\n");
+        BenchError::Failed {
+            status,
+            stderr: tail,
+        }
+    }
+}
+
+impl Drop for TorchSession {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
 /// Times the identical update in PyTorch on one thread with `python`, for about `seconds`.
 ///
 /// # Errors
@@ -202,96 +341,67 @@ pub fn torch_update_rate(
     spaces: Spaces,
     seconds: f64,
 ) -> Result<TorchRate, BenchError> {
-    let mut child = Command::new(python)
-        .arg("-")
-        .args(torch_args(params, spaces, seconds))
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .map_err(|source| BenchError::Spawn {
-            python: python.to_owned(),
-            source,
-        })?;
-    if let Some(mut stdin) = child.stdin.take() {
-        stdin
-            .write_all(TORCH_UPDATE_PY.as_bytes())
-            .map_err(|source| BenchError::Spawn {
-                python: python.to_owned(),
-                source,
-            })?;
-    }
-    let out = child
-        .wait_with_output()
-        .map_err(|source| BenchError::Spawn {
-            python: python.to_owned(),
-            source,
-        })?;
-    if !out.status.success() {
-        let stderr = String::from_utf8_lossy(&out.stderr);
-        let tail: String = stderr
-            .lines()
-            .rev()
-            .take(5)
-            .collect::<Vec<_>>()
-            .into_iter()
-            .rev()
-            .collect::<Vec<_>>()
-            .join("\n");
-        return Err(BenchError::Failed {
-            status: out.status.to_string(),
-            stderr: tail,
-        });
-    }
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    let line = stdout
-        .lines()
-        .rev()
-        .find(|l| l.trim_start().starts_with('{'))
-        .ok_or_else(|| BenchError::Output(stdout.trim().to_owned()))?;
-    let v: serde_json::Value =
-        serde_json::from_str(line).map_err(|e| BenchError::Output(format!("{e}: {line}")))?;
-    let rate = v["torch_updates_per_s"]
-        .as_f64()
-        .ok_or_else(|| BenchError::Output(line.to_owned()))?;
-    Ok(TorchRate {
-        updates_per_s: rate,
-        updates: v["updates"].as_u64().unwrap_or(0),
-        torch_version: v["torch_version"].as_str().unwrap_or("").to_owned(),
-    })
+    TorchSession::start(python, params, spaces, seconds)?.round()
 }
 
 /// The learner's update rate beside PyTorch's, measured in the same run: what
 /// `lac bench learner --json` prints.
+///
+/// The two alternate in rounds (ours, then PyTorch's, and again), so that a slow phase of a
+/// shared machine lands on both; each figure is the median round, the ratio the median of the
+/// rounds' ratios.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Comparison {
-    /// This crate's rate.
+    /// This crate's rate: the median round's `updates_per_s`, with all rounds' updates and
+    /// seconds.
     pub rust: UpdateRate,
-    /// PyTorch's on the identical update, if a Python with torch was found and ran.
+    /// PyTorch's on the identical update (its median round), if a Python with torch was found
+    /// and ran every round.
     pub torch: Option<TorchRate>,
     /// Why there is no PyTorch figure, if there is none.
     pub torch_skipped: Option<String>,
+    /// Each round's updates per second, in the order timed: ours, and PyTorch's right after.
+    pub rounds: Vec<(f64, Option<f64>)>,
+}
+
+/// The median of `x` (the mean of the middle two for an even count); `None` if empty.
+fn median(mut x: Vec<f64>) -> Option<f64> {
+    x.sort_by(f64::total_cmp);
+    let n = x.len();
+    match n {
+        0 => None,
+        _ if n % 2 == 1 => Some(x[n / 2]),
+        _ => Some(0.5 * (x[n / 2 - 1] + x[n / 2])),
+    }
 }
 
 impl Comparison {
-    /// `rust / torch` updates per second, if both were measured.
+    /// `rust / torch` updates per second, the median over the rounds, if both were measured.
     pub fn ratio(&self) -> Option<f64> {
-        self.torch
-            .as_ref()
-            .map(|t| self.rust.updates_per_s / t.updates_per_s)
+        self.torch.as_ref()?;
+        median(
+            self.rounds
+                .iter()
+                .filter_map(|&(rust, torch)| torch.map(|t| rust / t))
+                .collect(),
+        )
     }
 
-    /// One JSON object: `updates_per_s`, `updates`, `seconds`, `threads`, and when measured
-    /// `torch_updates_per_s`, `torch_version` and `ratio` (else `torch_skipped`).
+    /// One JSON object: `updates_per_s`, `updates`, `seconds`, `threads`, `rounds` and
+    /// `round_updates_per_s`, and when measured `torch_updates_per_s`,
+    /// `round_torch_updates_per_s`, `torch_version` and `ratio` (else `torch_skipped`).
     pub fn to_json(&self) -> serde_json::Value {
         let mut v = serde_json::json!({
             "updates_per_s": self.rust.updates_per_s,
             "updates": self.rust.updates,
             "seconds": self.rust.seconds,
             "threads": self.rust.threads,
+            "rounds": self.rounds.len(),
+            "round_updates_per_s": self.rounds.iter().map(|r| r.0).collect::<Vec<_>>(),
         });
         if let Some(t) = &self.torch {
             v["torch_updates_per_s"] = t.updates_per_s.into();
+            v["round_torch_updates_per_s"] = self.rounds.iter().map(|r| r.1).collect();
             v["torch_version"] = t.torch_version.clone().into();
             v["ratio"] = self.ratio().into();
         }
@@ -302,19 +412,23 @@ impl Comparison {
     }
 }
 
-/// Times this crate's update for `seconds`, then PyTorch's identical update for as long with the
-/// interpreter [`find_torch_python`] finds (none found, or a failing script, is reported in
-/// [`Comparison::torch_skipped`], not as an error).
+/// Times this crate's update and PyTorch's identical update (with the interpreter
+/// [`find_torch_python`] finds) in `rounds` alternating rounds, `seconds / rounds` each. No
+/// interpreter, or a failing script, is reported in [`Comparison::torch_skipped`], not as an
+/// error; its rounds before the failure are dropped.
 ///
 /// # Errors
-/// Invalid parameters.
+/// Invalid parameters, or a numeric failure of an update.
 pub fn compare(
     params: &LearnerParams,
     spaces: Spaces,
     seconds: f64,
+    rounds: usize,
 ) -> Result<Comparison, LearnerError> {
-    let rust = update_rate(params, spaces, seconds)?;
-    let (torch, torch_skipped) = match find_torch_python() {
+    let rounds = rounds.max(1);
+    let per_round = seconds / rounds as f64;
+    let mut timer = UpdateTimer::new(params, spaces)?;
+    let (mut torch, mut torch_skipped) = match find_torch_python() {
         None => (
             None,
             Some(
@@ -322,14 +436,48 @@ pub fn compare(
                     .to_owned(),
             ),
         ),
-        Some(python) => match torch_update_rate(&python, params, spaces, seconds) {
-            Ok(t) => (Some(t), None),
+        Some(python) => match TorchSession::start(&python, params, spaces, per_round) {
+            Ok(session) => (Some(session), None),
             Err(e) => (None, Some(e.to_string())),
         },
     };
+    let mut ours = Vec::with_capacity(rounds);
+    let mut theirs = Vec::with_capacity(rounds);
+    for _ in 0..rounds {
+        ours.push(timer.run(per_round)?);
+        if let Some(session) = torch.as_mut() {
+            match session.round() {
+                Ok(t) => theirs.push(t),
+                Err(e) => {
+                    torch = None;
+                    theirs.clear();
+                    torch_skipped = Some(e.to_string());
+                }
+            }
+        }
+    }
+    let rates = |r: &[UpdateRate]| r.iter().map(|u| u.updates_per_s).collect::<Vec<_>>();
+    let rust = UpdateRate {
+        updates: ours.iter().map(|u| u.updates).sum(),
+        seconds: ours.iter().map(|u| u.seconds).sum(),
+        updates_per_s: median(rates(&ours)).unwrap_or(0.0),
+        threads: timer.threads,
+    };
+    let torch_rates: Vec<f64> = theirs.iter().map(|t| t.updates_per_s).collect();
+    let torch = median(torch_rates.clone()).map(|updates_per_s| TorchRate {
+        updates_per_s,
+        updates: theirs.iter().map(|t| t.updates).sum(),
+        torch_version: theirs[0].torch_version.clone(),
+    });
+    let rounds = ours
+        .iter()
+        .enumerate()
+        .map(|(i, u)| (u.updates_per_s, torch_rates.get(i).copied()))
+        .collect();
     Ok(Comparison {
         rust,
         torch,
         torch_skipped,
+        rounds,
     })
 }

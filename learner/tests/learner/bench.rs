@@ -1,7 +1,7 @@
 //! The bench entry points: the update rate, and the arguments the PyTorch script gets.
 
 use learner::LearnerParams;
-use learner::bench::{LAC_SPACES, TORCH_UPDATE_PY, torch_args, update_rate};
+use learner::bench::{LAC_SPACES, TORCH_UPDATE_PY, compare, torch_args, update_rate};
 
 use crate::common::{SPACES, small_params};
 
@@ -11,6 +11,28 @@ fn update_rate_times_real_updates() {
     assert!(rate.updates > 10 && rate.seconds >= 0.2, "{rate:?}");
     assert!((rate.updates_per_s - rate.updates as f64 / rate.seconds).abs() < 1e-9);
     assert_eq!(rate.threads, 1);
+}
+
+#[test]
+fn a_comparison_times_every_round_and_reports_the_median() {
+    let c = compare(&small_params(), SPACES, 0.3, 3).unwrap();
+    assert_eq!(c.rounds.len(), 3);
+    let mut ours: Vec<f64> = c.rounds.iter().map(|r| r.0).collect();
+    assert!(ours.iter().all(|&r| r > 0.0), "{ours:?}");
+    ours.sort_by(f64::total_cmp);
+    assert_eq!(c.rust.updates_per_s, ours[1]);
+    assert!(c.rust.seconds >= 0.3, "{:?}", c.rust);
+    let json = c.to_json();
+    assert_eq!(json["rounds"], 3);
+    assert_eq!(json["round_updates_per_s"].as_array().unwrap().len(), 3);
+    // PyTorch's side: every round measured, or none and the reason.
+    match &c.torch {
+        Some(t) => {
+            assert!(c.rounds.iter().all(|r| r.1.is_some()) && t.updates_per_s > 0.0);
+            assert!(c.ratio().is_some_and(|r| r > 0.0));
+        }
+        None => assert!(c.torch_skipped.is_some() && c.ratio().is_none()),
+    }
 }
 
 #[test]
@@ -33,6 +55,8 @@ fn the_torch_script_gets_the_same_update_on_one_thread() {
         assert!(args.contains(expected), "{args} lacks {expected}");
     }
     assert!(TORCH_UPDATE_PY.contains("torch.set_num_threads(1)"));
+    // Served rounds: one timed round per line on standard input.
+    assert!(TORCH_UPDATE_PY.contains("\"--serve\""));
 }
 
 #[test]
