@@ -52,11 +52,11 @@ pub fn sum(x: &[f32]) -> f32 {
     )
 }
 
-/// Numerator and denominator of [`tanh`]'s rational approximation: `tanh(x) ≈ p / q`, with
-/// `q` in [0.0048, 0.9], so that several quotients can share one division.
+/// tanh to within about 3e-7 relative: Eigen's rational approximation `p(x) / q(x)`, clamped
+/// where tanh rounds to ±1 in f32.
 #[inline(always)]
 #[allow(clippy::excessive_precision)] // Eigen's coefficients as published.
-pub fn tanh_pq(x: f32) -> (f32, f32) {
+pub fn tanh(x: f32) -> f32 {
     let x = x.clamp(-7.905_311, 7.905_311);
     let x2 = x * x;
     let mut p = x2.mul_add(-2.760_768_5e-16, 2.000_187_9e-13);
@@ -69,36 +69,7 @@ pub fn tanh_pq(x: f32) -> (f32, f32) {
     let mut q = x2.mul_add(1.198_258_4e-6, 1.185_347e-4);
     q = x2.mul_add(q, 2.268_434_6e-3);
     q = x2.mul_add(q, 4.893_525e-3);
-    (p, q)
-}
-
-/// tanh to within about 3e-7 relative: Eigen's rational approximation, clamped where tanh rounds
-/// to ±1 in f32.
-#[inline(always)]
-pub fn tanh(x: f32) -> f32 {
-    let (p, q) = tanh_pq(x);
     p / q
-}
-
-/// The four LSTM gate activations `(σ(a_i), σ(a_f), tanh(a_g), σ(a_o))` with one division
-/// instead of four: `σ(x) = (q + p) / 2q` for `(p, q) = tanh_pq(x/2)`, and the four quotients
-/// share the reciprocal of the product of their denominators. Within 5e-7 absolute of the
-/// separate [`sigmoid`] and [`tanh`].
-#[inline(always)]
-pub fn lstm_gates(ai: f32, af: f32, ag: f32, ao: f32) -> (f32, f32, f32, f32) {
-    let (pi, qi) = tanh_pq(0.5 * ai);
-    let (pf, qf) = tanh_pq(0.5 * af);
-    let (pg, qg) = tanh_pq(ag);
-    let (po, qo) = tanh_pq(0.5 * ao);
-    let (if_, go) = (qi * qf, qg * qo);
-    let r = 1.0 / (if_ * go);
-    let (r_go, r_if) = (r * go, r * if_);
-    (
-        0.5 * (qi + pi) * qf * r_go,
-        0.5 * (qf + pf) * qi * r_go,
-        pg * qo * r_if,
-        0.5 * (qo + po) * qg * r_if,
-    )
 }
 
 /// The logistic function through [`tanh`], to within about 1e-7 absolute.

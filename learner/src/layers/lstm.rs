@@ -7,7 +7,7 @@
 //!
 //! Inside [`Lstm::forward_seq`] and [`Lstm::backward_seq`] everything is batch-minor,
 //! `[step][unit][batch]`: the batch is the vector dimension, so the gate products are long
-//! broadcast-FMA runs, and a step's cell update is one long vector loop over all units and rows
+//! broadcast-FMA runs, and a step's cell update is five long vector loops over all units and rows
 //! (independent lanes, which hides the latency of its rational functions and divisions).
 //! Inputs and outputs stay batch-major, as elsewhere.
 
@@ -360,8 +360,11 @@ fn cell_step_backward(
     );
 }
 
-/// The loop of [`cell_step`], a function of its own so that its slices are known not to alias
-/// (and the loop vectorises); `c_prev` is read only if `PREV` (zero otherwise).
+/// The loops of [`cell_step`], a function of their own so that their slices are known not to
+/// alias (and the loops vectorise); `c_prev` is read only if `PREV` (zero otherwise). Each gate
+/// block is activated in a loop of its own: one rational and its division in flight fit AVX2's
+/// 16 registers, where the four gates at once (sharing one division) spilled; the LSTM forward
+/// is 1.15x faster so.
 #[inline(always)]
 fn cell_run<const PREV: bool>(
     [gi, gf, gg, go]: [&mut [f32]; 4],
@@ -374,12 +377,20 @@ fn cell_run<const PREV: bool>(
     let (gi, gf, gg, go) = (&mut gi[..n], &mut gf[..n], &mut gg[..n], &mut go[..n]);
     let (tc, h_out) = (&mut tc[..n], &mut h_out[..n]);
     let c_prev = if PREV { &c_prev[..n] } else { c_prev };
+    for v in gi.iter_mut() {
+        *v = simd::sigmoid(*v);
+    }
+    for v in gf.iter_mut() {
+        *v = simd::sigmoid(*v);
+    }
+    for v in gg.iter_mut() {
+        *v = simd::tanh(*v);
+    }
+    for v in go.iter_mut() {
+        *v = simd::sigmoid(*v);
+    }
     for b in 0..n {
-        let (i, f, g, o) = simd::lstm_gates(gi[b], gf[b], gg[b], go[b]);
-        gi[b] = i;
-        gf[b] = f;
-        gg[b] = g;
-        go[b] = o;
+        let (i, f, g, o) = (gi[b], gf[b], gg[b], go[b]);
         let cp = if PREV { c_prev[b] } else { 0.0 };
         let cn = f.mul_add(cp, i * g);
         c[b] = cn;

@@ -118,20 +118,6 @@ fn fast_tanh_and_sigmoid_are_accurate() {
         worst.1 = worst.1.max((s - 1.0 / (1.0 + (-f64::from(x)).exp())).abs());
     }
     assert!(worst.0 < 1e-6, "tanh relative error {:.2e}", worst.0);
-    // The shared-division gate activations agree with the separate ones.
-    for i in -300..=300 {
-        let x = i as f32 * 0.05;
-        let (a, b, c, d) = simd::lstm_gates(x, -0.7 * x, 1.3 * x, 0.4 - x);
-        let want = [
-            simd::sigmoid(x),
-            simd::sigmoid(-0.7 * x),
-            simd::tanh(1.3 * x),
-            simd::sigmoid(0.4 - x),
-        ];
-        for (got, w) in [a, b, c, d].into_iter().zip(want) {
-            assert!((got - w).abs() <= 5e-7, "gates at {x}: {got} vs {w}");
-        }
-    }
     assert!(worst.1 < 2e-7, "sigmoid absolute error {:.2e}", worst.1);
 }
 
