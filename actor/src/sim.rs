@@ -25,15 +25,23 @@
 //!   cylinder-cuboid manifolds (which approximate the peg's end faces by squares) gave the peg,
 //!   hovering 6 mm above the rim, a 3 mm deep contact with a sideways normal and a 100 N kick
 //!   in 5 of 12 hole-error episodes.
-//! - Known limit, the same pair at rest: a peg resting on the face of a hole off by more than
-//!   the clearance (its bottom overhanging a wall cuboid by about 2 mm) is now and then given,
-//!   within one substep, a contact with the overhung cuboid as deep as the overhang (2.15 mm)
-//!   along the wall's inner normal. The solver pushes that out in a substep or two: the 1 kg
-//!   block jumps to about 0.5 m/s and the mount's damping reads 50-120 N sideways, past F_max.
-//!   Most hole-error episodes that end at F_max end so, whatever the policy. This is the class
-//!   of parry's cylinder-cuboid EPA normals (dimforge/rapier#305). Softer contacts, a heavier
-//!   or rotation-locked block, wedge or chamfered wall pieces, a rounded peg and a mesh face
-//!   did not remove it.
+//! - Contact depth bound: a peg resting on the face of a hole off by more than the clearance
+//!   (its bottom overhanging a wall cuboid by about 2 mm) was now and then given, within one
+//!   substep, a contact with the overhung cuboid as deep as the overhang (2.15 mm) along the
+//!   wall's inner normal, the class of parry's cylinder-cuboid EPA normals in f32
+//!   (dimforge/rapier#305). The solver pushed that out in a substep or two: the 1 kg block
+//!   jumped to about 0.5 m/s and the mount's damping read 50-120 N sideways, past F_max, which
+//!   ended most hole-error episodes whatever the policy. Softer contacts, a heavier or
+//!   rotation-locked block, wedge, chamfered or rounded wall pieces, a rounded peg and a mesh
+//!   face did not remove it; rapier in f64 mostly did, at 1.6x the cost. What does: each
+//!   piece of the hole is a cuboid, and the peg cannot be deeper in it than the least move
+//!   along one of the cuboid's face normals that clears the peg of that face (the
+//!   separating-axis test on the cuboid's axes), so a physics hook (`DepthBound`) drops every
+//!   peg-hole solver contact deeper than that. On the face the bound is how far the peg's
+//!   lowest point is below the mouth, about zero; beside a wall inside the bore it is the
+//!   peg's reach past the wall's inner face, which also bounds a kick the same pair gave a
+//!   peg entering the mouth (51 N sideways 0.9 mm down, the peg touching nothing a step
+//!   before).
 //! - Solver: a physics step is [`SceneParams::substeps`] rapier steps of `dt / substeps`, each
 //!   one rapier substep of [`SceneParams::pgs_iterations`] iterations. Substepping here rather
 //!   than with rapier's `num_solver_iterations` lets the force sensors average every substep's
@@ -57,7 +65,7 @@
 use crate::convert::{to_isometry, to_pose, to_vector};
 use crate::error::SimError;
 use crate::hole;
-use crate::params::{SceneParams, ServoParams};
+use crate::params::{HoleParams, PegParams, SceneParams, ServoParams};
 use crate::sensors::ForceNoise;
 use controller::Wrench;
 use controller::chain::ClosedChain;
@@ -67,9 +75,10 @@ use controller::ur::{Joints, Ur5e};
 use nalgebra::{Isometry3, Matrix3, Point3, UnitQuaternion, Vector3};
 use rapier3d::math::{Pose, Rotation, Vector};
 use rapier3d::prelude::{
-    ColliderBuilder, FixedJointBuilder, GenericJointBuilder, Group, ImpulseJointHandle,
-    InteractionGroups, InteractionTestMode, JointAxesMask, JointAxis, MassProperties, MotorModel,
-    MultibodyJointHandle, PhysicsWorld, RigidBodyBuilder, RigidBodyHandle, SpringCoefficients,
+    ActiveHooks, ColliderBuilder, ContactModificationContext, FixedJointBuilder,
+    GenericJointBuilder, Group, ImpulseJointHandle, InteractionGroups, InteractionTestMode,
+    JointAxesMask, JointAxis, MassProperties, MotorModel, MultibodyJointHandle, PhysicsHooks,
+    PhysicsWorld, RigidBodyBuilder, RigidBodyHandle, SpringCoefficients,
 };
 use std::f64::consts::FRAC_PI_2;
 
@@ -97,6 +106,7 @@ pub struct Scene {
     peg: RigidBodyHandle,
     grasps: [ImpulseJointHandle; 2],
     hole: RigidBodyHandle,
+    depth_bound: DepthBound,
     mount: ImpulseJointHandle,
     hole_nominal: Isometry3<f64>,
     targets: [Joints; 2],
@@ -153,6 +163,11 @@ impl Scene {
             peg,
             grasps,
             hole: hole_body,
+            depth_bound: DepthBound {
+                peg,
+                hole: hole_body,
+                bound: PenetrationBound::new(&params.peg, &params.hole),
+            },
             mount,
             hole_nominal: *hole,
             targets: q0,
@@ -221,7 +236,7 @@ impl Scene {
         let n = self.params.substeps;
         let (mut wrist, mut env) = ([Wrench::zero(); 2], Wrench::zero());
         for _ in 0..n {
-            self.world.step();
+            self.world.step_with_events(&self.depth_bound, &());
             if !self.world.quarantine().is_empty() {
                 return Err(SimError::Diverged { what: "a body" });
             }
@@ -415,6 +430,101 @@ impl Scene {
     }
 }
 
+/// Drops the solver contacts between the peg and the hole deeper than the peg can be in the
+/// piece they touch ([`PenetrationBound`]): such a contact is a wrong normal, not a contact
+/// (parry's cylinder-cuboid EPA, now and then, on a peg resting over the rim or entering the
+/// mouth: see the module docs), and would kick the block.
+#[derive(Debug, Clone)]
+struct DepthBound {
+    peg: RigidBodyHandle,
+    hole: RigidBodyHandle,
+    bound: PenetrationBound,
+}
+
+/// Slack on [`PenetrationBound`] for f32 rounding, m: far above the rounding of poses a metre
+/// from the origin (0.1 µm) and far below the artefacts (0.5-2 mm).
+const DEPTH_BOUND_SLACK: f32 = 1e-4;
+
+impl PhysicsHooks for DepthBound {
+    fn modify_solver_contacts(&self, context: &mut ContactModificationContext) {
+        let hole_first = context.rigid_body1 == Some(self.hole);
+        let (hole, peg) = if hole_first {
+            (context.rigid_body1, context.rigid_body2)
+        } else {
+            (context.rigid_body2, context.rigid_body1)
+        };
+        if hole != Some(self.hole) || peg != Some(self.peg) {
+            return;
+        }
+        let peg =
+            context.bodies[self.hole].position().inverse() * *context.bodies[self.peg].position();
+        let Some(manifold) = context.rigid_mut() else {
+            return;
+        };
+        let piece = if hole_first {
+            manifold.manifold.subshape1
+        } else {
+            manifold.manifold.subshape2
+        };
+        if let Some(bound) = self.bound.deepest(&peg, piece as usize) {
+            let floor = -(bound + DEPTH_BOUND_SLACK);
+            manifold.solver_contacts.retain(|c| c.dist >= floor);
+        }
+    }
+}
+
+/// How deep the peg can be in each piece of the hole.
+///
+/// Every piece is a cuboid, the set of points between its three pairs of opposite faces.
+/// Moving the peg along a face normal until the peg's extent along it clears that face
+/// separates the two, so no true penetration is deeper than the least such move over the six
+/// faces (the separating-axis test on the cuboid's axes).
+#[derive(Debug, Clone)]
+struct PenetrationBound {
+    half_length: f32,
+    radius: f32,
+    /// Each sub-shape of the hole's compound, in its order: pose in the block's frame and
+    /// half extents.
+    pieces: Vec<(Pose, Vector)>,
+}
+
+impl PenetrationBound {
+    fn new(peg: &PegParams, hole: &HoleParams) -> Self {
+        let pieces = hole::shapes(peg.radius, hole)
+            .into_iter()
+            .map(|(pose, shape)| {
+                let cuboid = shape.as_cuboid().expect("the hole is made of cuboids");
+                (pose, cuboid.half_extents)
+            })
+            .collect();
+        Self {
+            half_length: (0.5 * peg.length) as f32,
+            radius: peg.radius as f32,
+            pieces,
+        }
+    }
+
+    /// The deepest the peg, at `peg` in the hole block's frame, can be in piece `index`, m
+    /// (0 when they are apart); `None` for an index the hole does not have.
+    fn deepest(&self, peg: &Pose, index: usize) -> Option<f32> {
+        let (piece, half) = self.pieces.get(index)?;
+        let axis = peg.rotation * Vector::Z;
+        let mut least = f32::INFINITY;
+        for (k, w) in [Vector::X, Vector::Y, Vector::Z].into_iter().enumerate() {
+            let w = piece.rotation * w;
+            let along = w.dot(axis).clamp(-1.0, 1.0);
+            // The peg's half extent along w: its axis's half length and its end discs' radius.
+            let reach = self.half_length * along.abs() + self.radius * (1.0 - along * along).sqrt();
+            let offset = w.dot(peg.translation - piece.translation);
+            // Out through the +w face, or through the -w face.
+            least = least
+                .min(half[k] + reach - offset)
+                .min(half[k] + reach + offset);
+        }
+        Some(least.max(0.0))
+    }
+}
+
 /// The columns of rapier's angular lock rows for joint frames with world rotations `q1`, `q2`:
 /// the transposed differential of `q1⁻¹ q2` (`diff_conj1_2_tr`), sign-aligned as rapier does.
 fn angular_lock_basis(q1: &UnitQuaternion<f64>, q2: &UnitQuaternion<f64>) -> Matrix3<f64> {
@@ -580,6 +690,7 @@ fn build_hole(
             )),
         ColliderBuilder::compound(hole::shapes(params.peg.radius, h))
             .density(0.0)
+            .active_hooks(ActiveHooks::MODIFY_SOLVER_CONTACTS)
             .friction(params.friction as f32)
             .collision_groups(groups(Group::GROUP_2, Group::GROUP_1)),
     );
@@ -602,4 +713,79 @@ fn build_hole(
     }
     let mount = world.insert_impulse_joint(ground, block, mount.build());
     (block, mount)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A 20 mm peg, 100 mm long, over the shipped 2 mm-clearance hole 20 mm deep.
+    fn bound() -> (PenetrationBound, HoleParams, f64) {
+        let peg = PegParams {
+            mass: 0.2,
+            radius: 0.01,
+            length: 0.1,
+        };
+        let hole = HoleParams::new(0.002, 0.02);
+        (PenetrationBound::new(&peg, &hole), hole, peg.radius)
+    }
+
+    /// The peg upright with its tip's centre at (x, 0, z) in the hole frame.
+    fn upright(x: f32, z: f32) -> Pose {
+        Pose::from_translation(Vector::new(x, 0.0, z + 0.05))
+    }
+
+    /// Deepest over every piece, m.
+    fn deepest(b: &PenetrationBound, peg: &Pose) -> f32 {
+        (0..b.pieces.len())
+            .map(|i| b.deepest(peg, i).expect("a piece"))
+            .fold(0.0, f32::max)
+    }
+
+    #[test]
+    fn a_peg_above_the_mouth_or_centred_in_the_bore_can_touch_nothing() {
+        let (b, hole, _) = bound();
+        assert_eq!(deepest(&b, &upright(0.003, 0.001)), 0.0);
+        assert_eq!(deepest(&b, &upright(0.0, -0.01)), 0.0);
+        assert_eq!(b.deepest(&upright(0.0, 0.0), hole.segments + 5), None);
+    }
+
+    #[test]
+    fn a_peg_on_the_rim_over_the_bore_is_bounded_by_its_sink_not_its_overhang() {
+        // 3 mm off: the peg's tip overhangs wall 0's inner face by 2 mm, sunk 10 µm into it.
+        let (b, _, _) = bound();
+        let d = b.deepest(&upright(0.003, -1e-5), 0).expect("wall 0");
+        assert!((d - 1e-5).abs() < 1e-6, "{d}");
+        // Tilted 5 degrees toward wall 0, its tip's centre on the mouth plane and its low edge
+        // 2 mm over the bore's edge: as deep as that edge is below the plane, r sin(5°).
+        let (b, hole, r) = bound();
+        let (tilt, r32) = (5f32.to_radians(), r as f32);
+        let rotation = Rotation::from_rotation_y(tilt);
+        let tip = Vector::new(
+            hole.bore_radius(r) as f32 + 0.002 - r32 * tilt.cos(),
+            0.0,
+            0.0,
+        );
+        let peg = Pose::from_parts(tip + rotation * Vector::new(0.0, 0.0, 0.05), rotation);
+        let d = b.deepest(&peg, 0).expect("wall 0");
+        let low = r32 * tilt.sin();
+        assert!((d - low).abs() < 1e-6, "{d} against {low}");
+    }
+
+    #[test]
+    fn a_peg_in_the_bore_is_bounded_by_its_reach_past_a_wall() {
+        // 5 mm down the bore, pressed 0.2 mm into wall 0 (at +x) and clear of wall 18 (-x).
+        let (b, hole, r) = bound();
+        let bore = hole.bore_radius(r) as f32;
+        let x = bore - r as f32 + 2e-4;
+        let peg = upright(x, -0.005);
+        let d = b.deepest(&peg, 0).expect("wall 0");
+        assert!((d - 2e-4).abs() < 1e-6, "{d}");
+        assert_eq!(b.deepest(&peg, hole.segments / 2).expect("wall 18"), 0.0);
+        // The bottom plate bounds a peg pressed into it by how far it is in.
+        let d = b
+            .deepest(&upright(0.0, -hole.depth as f32 - 3e-4), hole.segments + 4)
+            .expect("the bottom");
+        assert!((d - 3e-4).abs() < 1e-6, "{d}");
+    }
 }

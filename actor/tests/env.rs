@@ -235,12 +235,14 @@ fn episodes_end_as_the_task_says() {
     assert_eq!(last.outcome, Outcome::TimeLimit);
     assert!(matches!(short.step(&[0.0; 9]), Err(EnvError::NotRunning)));
 
-    // With the hole 3-5 mm off (the scenario draws 1-5 mm), the scripted policy lands on the
-    // rim and pushes until the force limit stops it.
-    let (mut env, policy) = env(Scenario {
+    // With the hole 3-5 mm off (the scenario draws 1-5 mm), the paper's planner (no search)
+    // lands on the rim and presses there, below the force limit, until the time runs out.
+    let cfg = config();
+    let hole_error = Scenario {
         hole_error: true,
         mount: MountChoice::Default,
-    });
+    };
+    let mut env = PegInHoleEnv::new(EnvParams::from_config(&cfg, hole_error));
     let seed = (0..)
         .find(|&seed| {
             env.reset(seed).expect("reset");
@@ -250,16 +252,57 @@ fn episodes_end_as_the_task_says() {
     let infos = run(&mut env, &policy, seed);
     let last = infos.last().expect("a step");
     let error = env.setup().expect("an episode").hole_error.norm();
+    let press = infos.iter().map(|i| i.max_force).fold(0.0, f64::max);
+    let deepest = infos.iter().map(|i| i.depth).fold(f64::MIN, f64::max);
     println!(
-        "hole error {:.2} mm: {:?} at {:.1} N",
+        "hole error {:.2} mm: {:?}, pressing at up to {press:.1} N, deepest {:.2} mm",
         error * 1e3,
         last.outcome,
-        last.max_force
+        deepest * 1e3,
     );
     assert!(error <= 5e-3);
+    assert_eq!(last.outcome, Outcome::TimeLimit);
+    assert!(last.truncated && !last.terminated);
+    assert!(
+        deepest < 1e-3,
+        "the peg stays on the rim, not {deepest} m down"
+    );
+    assert!(press > 1.0 && press < env.params().task.f_max, "{press} N");
+
+    // Below that press, the force limit ends the same episode, with the unsafe penalty.
+    let mut params = EnvParams::from_config(&cfg, hole_error);
+    params.task.f_max = 0.5 * press;
+    let mut strict = PegInHoleEnv::new(params);
+    let infos = run(&mut strict, &policy, seed);
+    let last = infos.last().expect("a step");
     assert_eq!(last.outcome, Outcome::ForceLimit);
-    assert!(last.terminated && last.max_force > env.params().task.f_max);
-    assert_eq!(last.reward, env.params().reward.unsafe_penalty);
+    assert!(last.terminated && last.max_force > strict.params().task.f_max);
+    assert_eq!(last.reward, strict.params().reward.unsafe_penalty);
+}
+
+#[test]
+fn a_peg_pressed_on_the_rim_of_a_hole_off_by_1_to_5_mm_is_not_kicked_past_f_max() {
+    // Parry's cylinder-cuboid contacts once gave a peg resting on the rim (or entering the
+    // mouth) a contact as deep as its overhang, which kicked the block past F_max in half of
+    // these episodes (`actor::sim`'s module docs). The paper's planner presses on the rim
+    // well below F_max, so every episode must end in success or at the time limit.
+    let (mut env, policy) = env(Scenario {
+        hole_error: true,
+        mount: MountChoice::Default,
+    });
+    let f_max = env.params().task.f_max;
+    for seed in 1_000_000..1_000_010 {
+        let infos = run(&mut env, &policy, seed);
+        let last = infos.last().expect("a step");
+        let peak = infos.iter().map(|i| i.max_force).fold(0.0, f64::max);
+        println!("seed {seed}: {:?} at up to {peak:.1} N", last.outcome);
+        assert!(
+            matches!(last.outcome, Outcome::Success | Outcome::TimeLimit),
+            "seed {seed}: {:?} at {peak:.1} N",
+            last.outcome
+        );
+        assert!(peak < f_max, "seed {seed}: {peak} N");
+    }
 }
 
 #[test]
