@@ -65,7 +65,7 @@
 use crate::convert::{to_isometry, to_pose, to_vector};
 use crate::error::SimError;
 use crate::hole;
-use crate::params::{HoleParams, PegParams, SceneParams, ServoParams};
+use crate::params::{PegParams, SceneParams, ServoParams};
 use crate::sensors::ForceNoise;
 use controller::Wrench;
 use controller::chain::ClosedChain;
@@ -78,7 +78,7 @@ use rapier3d::prelude::{
     ActiveHooks, ColliderBuilder, ContactModificationContext, FixedJointBuilder,
     GenericJointBuilder, Group, ImpulseJointHandle, InteractionGroups, InteractionTestMode,
     JointAxesMask, JointAxis, MassProperties, MotorModel, MultibodyJointHandle, PhysicsHooks,
-    PhysicsWorld, RigidBodyBuilder, RigidBodyHandle, SpringCoefficients,
+    PhysicsWorld, RigidBodyBuilder, RigidBodyHandle, SharedShape, SpringCoefficients,
 };
 use std::f64::consts::FRAC_PI_2;
 
@@ -153,7 +153,9 @@ impl Scene {
             close_grasp(&mut world, &chain.arms[0], arms[0].flange, peg),
             close_grasp(&mut world, &chain.arms[1], arms[1].flange, peg),
         ];
-        let (hole_body, mount) = build_hole(&mut world, params, hole);
+        let pieces = hole::shapes(params.peg.radius, &params.hole);
+        let bound = PenetrationBound::new(&params.peg, &pieces);
+        let (hole_body, mount) = build_hole(&mut world, params, hole, pieces);
 
         Ok(Self {
             world,
@@ -166,7 +168,7 @@ impl Scene {
             depth_bound: DepthBound {
                 peg,
                 hole: hole_body,
-                bound: PenetrationBound::new(&params.peg, &params.hole),
+                bound,
             },
             mount,
             hole_nominal: *hole,
@@ -489,12 +491,13 @@ struct PenetrationBound {
 }
 
 impl PenetrationBound {
-    fn new(peg: &PegParams, hole: &HoleParams) -> Self {
-        let pieces = hole::shapes(peg.radius, hole)
-            .into_iter()
+    /// The bound for `peg` in a hole made of `pieces` ([`hole::shapes`], in its order).
+    fn new(peg: &PegParams, pieces: &[(Pose, SharedShape)]) -> Self {
+        let pieces = pieces
+            .iter()
             .map(|(pose, shape)| {
                 let cuboid = shape.as_cuboid().expect("the hole is made of cuboids");
-                (pose, cuboid.half_extents)
+                (*pose, cuboid.half_extents)
             })
             .collect();
         Self {
@@ -669,11 +672,13 @@ fn close_grasp(
     world.insert_impulse_joint(flange, peg, joint)
 }
 
-/// The hole's block at `mouth` on its spring-damper mount to a fixed ground body.
+/// The hole's block at `mouth`, a compound of `pieces`, on its spring-damper mount to a fixed
+/// ground body.
 fn build_hole(
     world: &mut PhysicsWorld,
     params: &SceneParams,
     mouth: &Isometry3<f64>,
+    pieces: Vec<(Pose, SharedShape)>,
 ) -> (RigidBodyHandle, ImpulseJointHandle) {
     let h = &params.hole;
     let size = h.bore_radius(params.peg.radius) + h.wall;
@@ -688,7 +693,7 @@ fn build_hole(
                 h.mass as f32,
                 Vector::splat(inertia as f32),
             )),
-        ColliderBuilder::compound(hole::shapes(params.peg.radius, h))
+        ColliderBuilder::compound(pieces)
             .density(0.0)
             .active_hooks(ActiveHooks::MODIFY_SOLVER_CONTACTS)
             .friction(params.friction as f32)
@@ -718,6 +723,7 @@ fn build_hole(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::params::HoleParams;
 
     /// A 20 mm peg, 100 mm long, over the shipped 2 mm-clearance hole 20 mm deep.
     fn bound() -> (PenetrationBound, HoleParams, f64) {
@@ -727,7 +733,8 @@ mod tests {
             length: 0.1,
         };
         let hole = HoleParams::new(0.002, 0.02);
-        (PenetrationBound::new(&peg, &hole), hole, peg.radius)
+        let pieces = hole::shapes(peg.radius, &hole);
+        (PenetrationBound::new(&peg, &pieces), hole, peg.radius)
     }
 
     /// The peg upright with its tip's centre at (x, 0, z) in the hole frame.

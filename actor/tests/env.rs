@@ -1,6 +1,6 @@
 //! Tests of the peg-in-hole environment: the scripted policy inserts, resets are deterministic,
-//! bad actions are refused or clipped, episodes end as the task says, and the peg feels no force
-//! before it touches the hole.
+//! bad actions are refused or clipped, episodes end as the task says, a peg on the rim is not
+//! kicked past F_max, and the peg feels no force before it touches the hole.
 
 use actor::EnvError;
 use actor::env::{
