@@ -573,15 +573,35 @@ fn eval_needs_a_policy_or_a_checkpoint_and_names_a_bad_one() {
 
 #[test]
 fn bench_learner_prints_the_update_rate() {
-    let output = lac(&["bench", "learner", "--json", "--seconds", "0.5"]);
+    let output = lac(&[
+        "bench",
+        "learner",
+        "--json",
+        "--seconds",
+        "0.5",
+        "--force-steps",
+        "10",
+    ]);
     assert_eq!(output.status.code(), Some(0), "{}", stderr(&output));
     let report: serde_json::Value =
         serde_json::from_str(&stdout(&output)).expect("one JSON object");
     assert!(report["updates_per_s"].as_f64().expect("updates_per_s") > 0.0);
+    assert_eq!(report["force_steps"], 10, "{report}");
     // Either PyTorch's figure and the ratio, or the reason there is none.
     assert!(
         report["ratio"].is_number() || report["torch_skipped"].is_string(),
         "{report}"
+    );
+}
+
+#[test]
+fn bench_learner_names_a_force_history_length_out_of_range() {
+    let output = lac(&["bench", "learner", "--json", "--force-steps", "0"]);
+    assert_ne!(output.status.code(), Some(0));
+    let err = stderr(&output);
+    assert!(
+        err.contains("--force-steps") && err.contains("1..=1000"),
+        "{err}"
     );
 }
 

@@ -219,7 +219,14 @@ fn learner(args: &BenchArgs, config: Option<&std::path::Path>) -> Result<ExitCod
     params.threads = args.threads.unwrap_or(1);
     // Every measured update is a whole one: no critic-only burn-in updates.
     params.critic_burn_in = 0;
-    let spaces = PegInHoleEnv::new(EnvParams::from_config(&cfg, Scenario::NOMINAL)).spaces();
+    let mut spaces = PegInHoleEnv::new(EnvParams::from_config(&cfg, Scenario::NOMINAL)).spaces();
+    if let Some(steps) = args.force_steps {
+        anyhow::ensure!(
+            (1..=1000).contains(&steps),
+            "--force-steps: {steps} is outside 1..=1000"
+        );
+        spaces.force_steps = steps;
+    }
     let seconds = args.seconds.unwrap_or(10.0);
     let comparison = learner::bench::compare(&params, spaces, seconds, args.rounds.unwrap_or(5))?;
     let mut report = comparison.to_json();

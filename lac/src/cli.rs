@@ -249,6 +249,11 @@ pub struct BenchArgs {
     /// default 5): each figure is the median round, so a slow phase of the machine hits both.
     #[arg(long)]
     pub rounds: Option<usize>,
+    /// Force samples per observation the learner's LSTM runs over (learner, default the
+    /// config's low_level_hz / high_level_hz, 25 in lac.toml); the learner issue's speed
+    /// target is stated for 10.
+    #[arg(long)]
+    pub force_steps: Option<usize>,
     /// Episodes of each kind, without and with hot-swaps (bridge, default 3).
     #[arg(long)]
     pub episodes: Option<usize>,
