@@ -69,7 +69,8 @@ fn fresh(
 }
 
 /// One episode on a fresh pair of emulated controllers over a scene whose hole is `hole_error`
-/// (m, world) off the nominal one.
+/// (m, world) off the nominal one: the bridge's report, and the largest |F_env| the scene
+/// simulated (exact, N), beside the bridge's estimate from the wrists.
 fn episode(
     env: &EnvParams,
     params: &ControlParams,
@@ -77,7 +78,7 @@ fn episode(
     hole_error: Vector3<f64>,
     seed: u64,
     observe: &mut dyn FnMut(&CycleRecord, &CycleTiming) -> bool,
-) -> Result<EpisodeReport> {
+) -> Result<(EpisodeReport, f64)> {
     let object = env.start_pose();
     let mut hole = env.nominal_mouth(&env.target_center);
     hole.translation.vector += hole_error;
@@ -114,7 +115,7 @@ fn episode(
     if let Some(fault) = pair.view.fault() {
         anyhow::bail!("the emulated scene failed: {fault}");
     }
-    Ok(report)
+    Ok((report, pair.view.peak_env_force()))
 }
 
 /// `lac bench bridge`.
@@ -148,14 +149,17 @@ pub fn run(args: &BenchArgs, config: Option<&std::path::Path>) -> Result<ExitCod
     for i in 0..episodes {
         let mut keep = |_: &CycleRecord, _: &CycleTiming| true;
         let seed = 100 + i as u64;
-        baseline.push(episode(
-            &env,
-            &nominal,
-            &mut active,
-            Vector3::zeros(),
-            seed,
-            &mut keep,
-        )?);
+        baseline.push(
+            episode(
+                &env,
+                &nominal,
+                &mut active,
+                Vector3::zeros(),
+                seed,
+                &mut keep,
+            )?
+            .0,
+        );
     }
 
     // The same episodes with swaps and refusals.
@@ -241,7 +245,7 @@ pub fn run(args: &BenchArgs, config: Option<&std::path::Path>) -> Result<ExitCod
         let refused = thread
             .join()
             .map_err(|_| anyhow::anyhow!("the offering thread panicked"))??;
-        let report = report?;
+        let (report, _) = report?;
         for kind in refused {
             *rejected.entry(kind).or_default() += 1;
         }
@@ -351,7 +355,7 @@ pub fn run(args: &BenchArgs, config: Option<&std::path::Path>) -> Result<ExitCod
                 }
                 true
             };
-            let r = episode(
+            let (r, simulated) = episode(
                 &env,
                 &params,
                 &mut active,
@@ -360,14 +364,15 @@ pub fn run(args: &BenchArgs, config: Option<&std::path::Path>) -> Result<ExitCod
                 &mut keep,
             )?;
             eprintln!(
-                "trial {}: hole error {:.1} mm, {:?} in {} steps, max |F_env| {:.1} N",
+                "trial {}: hole error {:.1} mm, {:?} in {} steps, max |F_env| {:.1} N estimated, {:.1} N simulated",
                 t + 1,
                 size * 1e3,
                 r.outcome,
                 r.steps,
-                r.max_force
+                r.max_force,
+                simulated
             );
-            results.push((size, r));
+            results.push((size, r, simulated));
         }
         let stats = |xs: Vec<f64>| {
             if xs.is_empty() {
@@ -380,10 +385,11 @@ pub fn run(args: &BenchArgs, config: Option<&std::path::Path>) -> Result<ExitCod
         };
         let succeeded: Vec<&EpisodeReport> = results
             .iter()
-            .map(|(_, r)| r)
+            .map(|(_, r, _)| r)
             .filter(|r| r.outcome == Outcome::Success)
             .collect();
-        let (force_mean, force_std) = stats(results.iter().map(|(_, r)| r.max_force).collect());
+        let (force_mean, force_std) = stats(results.iter().map(|(_, r, _)| r.max_force).collect());
+        let (sim_mean, sim_std) = stats(results.iter().map(|(_, _, f)| *f).collect());
         let (steps_mean, steps_std) = stats(succeeded.iter().map(|r| r.steps as f64).collect());
         drop(records);
         let recorded = match recorder {
@@ -400,9 +406,11 @@ pub fn run(args: &BenchArgs, config: Option<&std::path::Path>) -> Result<ExitCod
             "successes": succeeded.len(),
             "max_force_mean": force_mean,
             "max_force_std": force_std,
+            "max_force_simulated_mean": sim_mean,
+            "max_force_simulated_std": sim_std,
             "steps_mean": steps_mean,
             "steps_std": steps_std,
-            "outcomes": results.iter().map(|(_, r)| format!("{:?}", r.outcome)).collect::<Vec<_>>(),
+            "outcomes": results.iter().map(|(_, r, _)| format!("{:?}", r.outcome)).collect::<Vec<_>>(),
         });
     }
     if args.json {

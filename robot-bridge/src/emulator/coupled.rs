@@ -61,6 +61,8 @@ struct World {
     servo: [Joints; 2],
     /// Why the scene stopped, if it did.
     fault: Option<String>,
+    /// The largest |F_env| (the hole's force on the peg, exact) over the steps so far, N.
+    peak_env_force: f64,
 }
 
 impl World {
@@ -85,6 +87,9 @@ impl World {
                 return;
             }
             self.scene_ns += self.period_ns;
+            self.peak_env_force = self
+                .peak_env_force
+                .max(self.scene.env_wrench().force.norm());
         }
     }
 
@@ -253,6 +258,12 @@ impl CoupledView {
         self.shared.world().scene.env_wrench()
     }
 
+    /// The largest |F_env| the scene has simulated since it was built (exact, per physics step,
+    /// no sensor noise), N: what the bridge's estimate from the wrists is checked against.
+    pub fn peak_env_force(&self) -> f64 {
+        self.shared.world().peak_env_force
+    }
+
     /// The insertion depth as simulated, against the real hole, m.
     pub fn depth(&self) -> f64 {
         self.shared.world().scene.depth()
@@ -296,6 +307,7 @@ impl CoupledArms {
             commands: initial,
             servo: initial,
             fault: None,
+            peak_env_force: 0.0,
             scene,
         };
         let first = [0, 1].map(|arm| world.read(arm, &bases[arm].rotation));

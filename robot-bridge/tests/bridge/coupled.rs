@@ -204,6 +204,9 @@ fn at_rest_each_arm_reads_half_the_pegs_weight_in_its_own_base_frame() {
     eprintln!("both arms on the peg, world: {total:?} N");
     assert!((total.z - 2.0 * half).abs() < 0.05, "lift {total}");
     assert!(total.xy().norm() < 0.1, "net sideways {total}");
+    // The peg hangs 20 mm above the hole's mouth: the hole has pushed on it with nothing yet.
+    let peak = pair.view.peak_env_force();
+    assert!(peak < 1e-6, "peak |F_env| at rest {peak} N");
 }
 
 #[test]
