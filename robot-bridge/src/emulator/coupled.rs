@@ -252,14 +252,17 @@ impl CoupledView {
         self.shared.world().scene.peg_pose()
     }
 
-    /// The hole's wrench on the peg as simulated (exact, no sensor noise), world frame, about
-    /// the peg's tip: what the bridge estimates from the two wrist wrenches.
+    /// The hole's wrench on the peg as simulated (the mount's, no sensor noise), world frame,
+    /// about the peg's tip: what the bridge estimates from the two wrist wrenches, less the
+    /// contact transients the hole block's mass and mount filter out.
     pub fn env_wrench(&self) -> controller::Wrench {
         self.shared.world().scene.env_wrench()
     }
 
-    /// The largest |F_env| the scene has simulated since it was built (exact, per physics step,
-    /// no sensor noise), N: what the bridge's estimate from the wrists is checked against.
+    /// The largest |F_env| the scene has simulated since it was built, N: the mount's force on
+    /// the hole ([`env_wrench`](Self::env_wrench), per physics step, no sensor noise), the
+    /// signal training observes and checks F_max against. The bridge's estimate from the wrists
+    /// also sees the contact's transients, which the hole block's mass and mount filter out.
     pub fn peak_env_force(&self) -> f64 {
         self.shared.world().peak_env_force
     }
