@@ -70,7 +70,8 @@ fn fresh(
 
 /// One episode on a fresh pair of emulated controllers over a scene whose hole is `hole_error`
 /// (m, world) off the nominal one: the bridge's report, and the largest |F_env| the scene
-/// simulated (exact, N), beside the bridge's estimate from the wrists.
+/// simulated (the mount's force, as training sees it, N), beside the bridge's estimate from the
+/// wrists.
 fn episode(
     env: &EnvParams,
     params: &ControlParams,

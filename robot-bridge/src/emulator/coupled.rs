@@ -61,7 +61,8 @@ struct World {
     servo: [Joints; 2],
     /// Why the scene stopped, if it did.
     fault: Option<String>,
-    /// The largest |F_env| (the hole's force on the peg, exact) over the steps so far, N.
+    /// The largest |F_env| (the mount's force on the hole, no sensor noise) over the steps so
+    /// far, N.
     peak_env_force: f64,
 }
 
