@@ -6,7 +6,9 @@
 //! inserted, uniform in `task.target_box` around `task.target_center`), the hole's mount (one of
 //! the scenario's) and, in the hole-error scenario (and in a `task.train_hole_error_fraction` of
 //! training episodes, [`EnvParams::training`]), an error of the hole's centre across its axis
-//! (uniform in direction, its size uniform in `task.hole_error_mm`). It then builds a fresh scene:
+//! (uniform in direction, its size uniform in `task.hole_error_mm`); training episodes under a
+//! `sim.train_mount_stiffness` or `sim.train_mount_damping` range of non-zero width draw the
+//! mount from those ranges instead, log-uniformly. It then builds a fresh scene:
 //! the bore's bottom where the fully inserted tip would be, the peg at a fixed start above every
 //! possible mouth, and lets it settle. A reset rebuilds the whole world rather than rewinding
 //! one, so no solver cache or contact history can carry over: the same seed gives bitwise the
@@ -24,12 +26,15 @@
 //! The motion state of [`controller::insertion`] ([`MOTION_DIM`] entries from the arms'
 //! measured joints and sensors, the depth measured against the real hole), and the force
 //! history: `F_env` at each of the step's 25 low-level samples, oldest first, 3 channels (the
-//! reset observation repeats the settled reading).
+//! reset observation repeats the settled reading). `F_env` is `sim.env_force`'s: the mount's
+//! exact wrench ([`Scene::env_wrench`]) or the robot bridge's estimate from the two wrists
+//! ([`DoubleLoop::env_from_wrists`]), noise included either way.
 //!
 //! # Reward and termination
 //! [`controller::task::reward`] with the distance from the peg to the goal at the start and the
 //! end of the step and `|F_env|` at its end. A step ends the episode, in this order of
-//! precedence: unsafe (`|F_env|` above `task.f_max`, the arms' two estimates of the peg more
+//! precedence: unsafe (`|F_env|`, averaged over the last `task.f_max_window` samples, above
+//! `task.f_max`, the arms' two estimates of the peg more
 //! than `task.chain_residual_max` apart, or an internal force above `task.internal_force_max`:
 //! [`controller::insertion::unsafe_outcome`]), checked at every low-level sample, which stops the step there, or a demanded pose the arms'
 //! inverse kinematics cannot reach (`Unreachable`); success (depth at least
@@ -42,7 +47,7 @@ use controller::double_loop::{DoubleLoop, DoubleLoopParams, Measured};
 use controller::error::ControlError;
 use controller::grasp::GraspDecomposition;
 use controller::insertion::{
-    Insertion, InsertionParams, MotionInput, internal_force, motion_state,
+    ForceWindow, Insertion, InsertionParams, MotionInput, internal_force, motion_state,
     unsafe_outcome as unsafe_outcome_of,
 };
 use controller::se3::Wrench;
@@ -50,7 +55,7 @@ use controller::task::{
     Env, Observation, Outcome, RewardInput, RewardParams, Spaces, StepInfo, reward,
 };
 use controller::ur::Joints;
-use lac_wire::config::Config;
+use lac_wire::config::{Config, EnvForce};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use rand::rngs::StdRng;
 use rand::{Rng, RngExt, SeedableRng};
@@ -109,6 +114,11 @@ pub struct EnvParams {
     pub hole_error_fraction: f64,
     /// The mounts an episode draws from, uniformly.
     pub mounts: Vec<MountParams>,
+    /// Ranges an episode draws its mount from instead, log-uniformly: training under
+    /// `sim.train_mount_stiffness` and `sim.train_mount_damping` of non-zero width.
+    pub mount_ranges: Option<MountRanges>,
+    /// Where `F_env` comes from (`sim.env_force`).
+    pub env_force: EnvForce,
     /// Height of the tip at the start above the highest mouth the box allows, m (default 20 mm).
     pub start_clearance: f64,
     /// Physics steps the scene rests after a reset before the first action (default 100).
@@ -141,6 +151,7 @@ impl EnvParams {
                 episode_steps: t.episode_steps as usize,
                 insertion_depth: t.insertion_depth,
                 f_max: t.f_max,
+                f_max_window: t.f_max_window as usize,
                 chain_residual_max: t.chain_residual_max,
                 internal_force_max: t.internal_force_max,
                 approach_clearance: 0.01,
@@ -156,13 +167,17 @@ impl EnvParams {
                 .then_some([1e-3 * t.hole_error_mm[0], 1e-3 * t.hole_error_mm[1]]),
             hole_error_fraction: 1.0,
             mounts,
+            mount_ranges: None,
+            env_force: cfg.sim.env_force,
             start_clearance: 0.02,
             settle_steps: 100,
         }
     }
 
     /// The environment training episodes run in: the nominal scenario, with the hole off by
-    /// `task.hole_error_mm` in a `task.train_hole_error_fraction` of them.
+    /// `task.hole_error_mm` in a `task.train_hole_error_fraction` of them, and the mount drawn
+    /// from `sim.train_mount_stiffness` and `sim.train_mount_damping` when either has a
+    /// non-zero width.
     pub fn training(cfg: &Config) -> Self {
         let fraction = cfg.task.train_hole_error_fraction;
         let mut params = Self::from_config(cfg, Scenario::NOMINAL);
@@ -170,6 +185,13 @@ impl EnvParams {
             let mm = cfg.task.hole_error_mm;
             params.hole_error = Some([1e-3 * mm[0], 1e-3 * mm[1]]);
             params.hole_error_fraction = fraction;
+        }
+        let (k, b) = (cfg.sim.train_mount_stiffness, cfg.sim.train_mount_damping);
+        if k[0] < k[1] || b[0] < b[1] {
+            params.mount_ranges = Some(MountRanges {
+                stiffness: k,
+                damping: b,
+            });
         }
         params
     }
@@ -189,6 +211,29 @@ impl EnvParams {
         let tip = goal + self.scene.peg.tip();
         let mouth = tip + Vector3::new(0.0, 0.0, self.scene.hole.depth);
         Isometry3::from_parts(Translation3::from(mouth), UnitQuaternion::identity())
+    }
+}
+
+/// Ranges of the hole's mount, drawn log-uniformly (a range of width 0 is that value).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MountRanges {
+    /// `[min, max]` of the translational stiffness, N/m; `min > 0`.
+    pub stiffness: [f64; 2],
+    /// `[min, max]` of the translational damping, N·s/m; `min > 0` unless both are 0.
+    pub damping: [f64; 2],
+}
+
+impl MountRanges {
+    /// One mount: stiffness, then damping, each log-uniform in its range.
+    pub fn draw(&self, rng: &mut StdRng) -> MountParams {
+        // Both draws happen whatever the widths, so one range's width never shifts the other's.
+        let mut log_uniform = |[lo, hi]: [f64; 2]| {
+            let u = rng.random::<f64>();
+            if lo < hi { lo * (hi / lo).powf(u) } else { lo }
+        };
+        let stiffness = log_uniform(self.stiffness);
+        let damping = log_uniform(self.damping);
+        MountParams::new(stiffness, damping)
     }
 }
 
@@ -243,6 +288,8 @@ struct Episode {
     t0: f64,
     /// The last measurement.
     measured: Measured,
+    /// The last `task.f_max_window` samples of `F_env`, which `F_max` judges.
+    force_window: ForceWindow,
     /// The episode has ended (or a step failed): further steps are refused.
     done: bool,
 }
@@ -315,7 +362,10 @@ impl PegInHoleEnv {
             }
             _ => Vector3::zeros(),
         };
-        let mount = p.mounts[rng.random_range(0..p.mounts.len())];
+        let mut mount = p.mounts[rng.random_range(0..p.mounts.len())];
+        if let Some(ranges) = &p.mount_ranges {
+            mount = ranges.draw(rng);
+        }
         let goal = Isometry3::translation(target.x, target.y, target.z);
         let mut hole = p.nominal_mouth(&target);
         hole.translation.vector += hole_error;
@@ -326,6 +376,15 @@ impl PegInHoleEnv {
             mount,
         }
     }
+}
+
+/// The sensors now, with `F_env` from `source`.
+fn measure(scene: &mut Scene, control: &DoubleLoop, source: EnvForce) -> Measured {
+    let mut measured = scene.measure();
+    if source == EnvForce::Wrists {
+        measured.env = control.env_from_wrists(&measured.q, &measured.wrist);
+    }
+    measured
 }
 
 /// The state of `episode` now, as a trace sample.
@@ -389,8 +448,8 @@ impl Env for PegInHoleEnv {
         }
         let mouth_nominal = setup.hole.translation.vector - setup.hole_error;
         let insertion = Insertion::new(&p.task, setup.goal, &mouth_nominal);
-        let measured = scene.measure();
         let control = DoubleLoop::new(*scene.chain(), p.control, &start);
+        let measured = measure(&mut scene, &control, p.env_force);
         let t0 = scene.time();
         let episode = Episode {
             scene,
@@ -400,6 +459,7 @@ impl Env for PegInHoleEnv {
             t: 0,
             t0,
             measured,
+            force_window: ForceWindow::new(p.task.f_max_window),
             done: false,
         };
         self.trace.clear();
@@ -454,7 +514,7 @@ impl Env for PegInHoleEnv {
             };
             episode.scene.set_joint_targets(&out.q_target)?;
             episode.scene.step()?;
-            episode.measured = episode.scene.measure();
+            episode.measured = measure(&mut episode.scene, &episode.control, p.env_force);
             if self.tracing {
                 self.trace.push(sample(episode));
             }
@@ -467,8 +527,8 @@ impl Env for PegInHoleEnv {
                 .object_from_joints(&episode.measured.q);
             let grasp = GraspDecomposition::at_pose(&estimate.pose, &episode.scene.chain().grasp);
             let squeeze = internal_force(&grasp, &episode.measured.wrist);
-            unsafe_outcome =
-                unsafe_outcome_of(&p.task, &episode.measured, estimate.residual_m, squeeze);
+            let judged = episode.force_window.push(&f);
+            unsafe_outcome = unsafe_outcome_of(&p.task, &judged, estimate.residual_m, squeeze);
             if unsafe_outcome.is_some() {
                 break;
             }

@@ -508,3 +508,93 @@ fn the_planners_search_finds_holes_the_papers_planner_lands_beside() {
         assert!(b.max_force < searching.params().task.f_max);
     }
 }
+
+#[test]
+fn training_draws_the_mount_log_uniformly_from_its_ranges() {
+    let mut cfg = config();
+    cfg.sim.train_mount_stiffness = [5e3, 1e5];
+    cfg.sim.train_mount_damping = [50.0, 2000.0];
+    let params = EnvParams::training(&cfg);
+    assert!(params.mount_ranges.is_some());
+    let mut env = PegInHoleEnv::new(params);
+    let mounts: Vec<(f64, f64)> = (0..40)
+        .map(|seed| {
+            env.reset(seed).expect("reset");
+            let m = env.setup().expect("an episode").mount;
+            (m.stiffness, m.damping)
+        })
+        .collect();
+    for (k, b) in &mounts {
+        assert!(
+            (5e3..=1e5).contains(k) && (50.0..=2000.0).contains(b),
+            "{k} {b}"
+        );
+    }
+    // Log-uniform: about half of the draws below each range's geometric middle.
+    let below_k = mounts
+        .iter()
+        .filter(|(k, _)| *k < (5e3f64 * 1e5).sqrt())
+        .count();
+    let below_b = mounts
+        .iter()
+        .filter(|(_, b)| *b < (50.0f64 * 2000.0).sqrt())
+        .count();
+    assert!((10..=30).contains(&below_k), "{below_k} of 40: {mounts:?}");
+    assert!((10..=30).contains(&below_b), "{below_b} of 40: {mounts:?}");
+    // The test scenarios never draw: the nominal one keeps the default mount.
+    let mut nominal = PegInHoleEnv::new(EnvParams::from_config(&cfg, Scenario::NOMINAL));
+    nominal.reset(3).expect("reset");
+    let m = nominal.setup().expect("an episode").mount;
+    assert_eq!((m.stiffness, m.damping), (2e4, 200.0));
+}
+
+#[test]
+fn f_env_from_the_wrists_is_zero_at_rest_and_the_pegs_inertia_in_free_motion() {
+    let mut cfg = config();
+    cfg.sim.env_force = lac_wire::config::EnvForce::Wrists;
+    let policy = ScriptedPolicy::from_config(&cfg);
+    let mut env = PegInHoleEnv::new(EnvParams::from_config(&cfg, Scenario::NOMINAL));
+    env.set_tracing(true);
+    let (mass, dt) = (cfg.sim.peg_mass, cfg.sim.dt);
+    let tip = nalgebra::Point3::from(env.params().scene.peg.tip());
+    for seed in [2, 7] {
+        let mut obs = env.reset(seed).expect("reset");
+        // The settled hold: the wrists carry the peg's weight, nothing else.
+        let rest = env.trace()[0].f_env.force.norm();
+        assert!(rest < 0.05, "seed {seed}: {rest} N at rest");
+        let mut samples = env.trace().to_vec();
+        let outcome = loop {
+            let (next, info) = env.step(policy.act(&obs)).expect("step");
+            obs = next;
+            samples.extend_from_slice(env.trace());
+            if info.terminated || info.truncated {
+                break info.outcome;
+            }
+        };
+        assert_eq!(outcome, Outcome::Success, "seed {seed}");
+        // Above the mouth nothing touches the peg: the estimate, which neglects the object's
+        // inertial wrench, reads -m·a, with a from the peg's positions (the wrists' wrenches
+        // average over the step that ends at a sample).
+        let mut worst: f64 = 0.0;
+        let mut peak: f64 = 0.0;
+        for w in samples.windows(3) {
+            let above = w
+                .iter()
+                .all(|s| (s.peg * tip).z - s.hole.translation.vector.z > 0.003);
+            if !above {
+                continue;
+            }
+            let p: Vec<_> = w.iter().map(|s| s.peg.translation.vector).collect();
+            let accel: nalgebra::Vector3<f64> = (p[2] - 2.0 * p[1] + p[0]) / (dt * dt);
+            let f = w[2].f_env.force;
+            worst = worst.max((f + mass * accel).norm());
+            peak = peak.max(f.norm());
+        }
+        // Measured: the estimate peaks at 4.5 N of inertia and matches -m·a within 0.61 N.
+        assert!(peak > 1.0, "seed {seed}: the peg accelerates, {peak} N");
+        assert!(
+            worst < 1.0,
+            "seed {seed}: {worst} N off -m·a (peak {peak} N)"
+        );
+    }
+}

@@ -20,7 +20,7 @@
 use crate::action::{Action, ActionMap, FULL_ACTION_DIM};
 use crate::chain::{ClosedChain, ObjectEstimate};
 use crate::error::ControlError;
-use crate::grasp::{GraspDecomposition, ObjectModel, arm_demand};
+use crate::grasp::{GraspDecomposition, ObjectModel, arm_demand, env_from_wrists};
 use crate::impedance::{ImpedanceFilter, ImpedanceParams};
 use crate::planner::{PdPlanner, PlannerParams};
 use crate::se3::{Wrench, displace, pose_is_finite};
@@ -221,6 +221,17 @@ impl DoubleLoop {
             ee_commanded,
             q_target,
         })
+    }
+
+    /// `F_env` as a robot without a sensor at the contact estimates it, about
+    /// [`DoubleLoopParams::env_point`]: paper Eq. 2 from both wrist wrenches, at the object pose
+    /// the joints `q` give, the object's inertial wrench neglected (the robot bridge's
+    /// estimate).
+    pub fn env_from_wrists(&self, q: &[Joints; 2], wrist: &[Wrench; 2]) -> Wrench {
+        let object = self.chain.object_from_joints(q).pose;
+        let grasp = GraspDecomposition::at_pose(&object, &self.chain.grasp);
+        let r_env = object.rotation * self.params.env_point;
+        env_from_wrists(&grasp, wrist, &Wrench::zero(), &self.params.object, &r_env)
     }
 
     /// Back to rest at `object`: filters, planner and ramp cleared, zero action.

@@ -102,8 +102,12 @@ pub struct InsertionParams {
     pub episode_steps: usize,
     /// Depth that counts as success, m.
     pub insertion_depth: f64,
-    /// `|F_env|` above which a step is unsafe, N.
+    /// `|F_env|` above which a step is unsafe, N: checked against the mean force over the last
+    /// `f_max_window` low-level samples ([`ForceWindow`]).
     pub f_max: f64,
+    /// Low-level samples the force `f_max` judges is averaged over, 1 to [`MAX_FORCE_WINDOW`]
+    /// (1: each sample alone, the paper's rule).
+    pub f_max_window: usize,
     /// Largest distance between the arms' two estimates of the peg, m.
     pub chain_residual_max: f64,
     /// Largest internal force between the grippers, N.
@@ -300,16 +304,64 @@ pub fn depth_in_bore(mouth: &Isometry3<f64>, tip: &Vector3<f64>, bore_radius: f6
     }
 }
 
-/// Why a low-level sample is unsafe, if it is: `|F_env|` above `f_max`, the arms' two estimates
-/// of the peg `residual` m apart (beyond `chain_residual_max`), or the internal force between
-/// the grippers, `squeeze` N ([`internal_force`]), above `internal_force_max`.
+/// The most samples a [`ForceWindow`] averages over.
+pub const MAX_FORCE_WINDOW: usize = 64;
+
+/// The mean of the last `len` contact-force samples, the force `F_max` judges
+/// ([`InsertionParams::f_max_window`]): fixed capacity, no allocation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ForceWindow {
+    samples: [Vector3<f64>; MAX_FORCE_WINDOW],
+    len: usize,
+    filled: usize,
+    next: usize,
+}
+
+impl ForceWindow {
+    /// An empty window over `len` samples, clamped to `1..=MAX_FORCE_WINDOW`.
+    pub fn new(len: usize) -> Self {
+        Self {
+            samples: [Vector3::zeros(); MAX_FORCE_WINDOW],
+            len: len.clamp(1, MAX_FORCE_WINDOW),
+            filled: 0,
+            next: 0,
+        }
+    }
+
+    /// Adds `force`; the mean of the last `len` samples (of all of them, while fewer).
+    pub fn push(&mut self, force: &Vector3<f64>) -> Vector3<f64> {
+        self.samples[self.next] = *force;
+        self.next = (self.next + 1) % self.len;
+        self.filled = (self.filled + 1).min(self.len);
+        self.mean()
+    }
+
+    /// The mean of the samples held; zero before the first.
+    pub fn mean(&self) -> Vector3<f64> {
+        if self.filled == 0 {
+            return Vector3::zeros();
+        }
+        let sum: Vector3<f64> = self.samples[..self.filled].iter().sum();
+        sum / self.filled as f64
+    }
+
+    /// Empties the window.
+    pub fn clear(&mut self) {
+        *self = Self::new(self.len);
+    }
+}
+
+/// Why a low-level sample is unsafe, if it is: `|contact_force|` (the [`ForceWindow`]'s mean)
+/// above `f_max`, the arms' two estimates of the peg `residual` m apart (beyond
+/// `chain_residual_max`), or the internal force between the grippers, `squeeze` N
+/// ([`internal_force`]), above `internal_force_max`.
 pub fn unsafe_outcome(
     p: &InsertionParams,
-    measured: &Measured,
+    contact_force: &Vector3<f64>,
     residual: f64,
     squeeze: f64,
 ) -> Option<Outcome> {
-    if measured.env.force.norm() > p.f_max {
+    if contact_force.norm() > p.f_max {
         return Some(Outcome::ForceLimit);
     }
     (residual > p.chain_residual_max || squeeze > p.internal_force_max)
@@ -377,6 +429,7 @@ mod tests {
             episode_steps: 200,
             insertion_depth: 0.03,
             f_max: 50.0,
+            f_max_window: 1,
             chain_residual_max: 0.005,
             internal_force_max: 200.0,
             approach_clearance: 0.01,
@@ -393,6 +446,50 @@ mod tests {
         let mouth = Vector3::new(0.5, 0.0, 0.1);
         let goal = Isometry3::translation(0.5, 0.0, 0.1 - 0.03 + 0.05 - 0.03);
         (Insertion::new(p, goal, &mouth), goal)
+    }
+
+    #[test]
+    fn a_force_window_is_the_mean_of_its_last_samples() {
+        let f = |x: f64| Vector3::new(x, 0.0, -x);
+        let mut w = ForceWindow::new(3);
+        assert_eq!(w.mean(), Vector3::zeros());
+        assert_eq!(w.push(&f(3.0)), f(3.0), "one sample: itself");
+        assert_eq!(w.push(&f(6.0)), f(4.5));
+        assert_eq!(w.push(&f(9.0)), f(6.0));
+        assert_eq!(w.push(&f(60.0)), f(25.0), "the oldest sample leaves");
+        w.clear();
+        assert_eq!(w.push(&f(1.0)), f(1.0));
+        // A window of 1 passes each sample through; lengths outside 1..=64 are clamped.
+        let mut one = ForceWindow::new(0);
+        for x in [5.0, -2.0, 70.0] {
+            assert_eq!(one.push(&f(x)), f(x));
+        }
+        let mut long = ForceWindow::new(1000);
+        for _ in 0..MAX_FORCE_WINDOW {
+            long.push(&f(0.0));
+        }
+        assert_eq!(long.push(&f(64.0)), f(1.0));
+    }
+
+    #[test]
+    fn a_single_spike_trips_f_max_only_in_a_window_of_one() {
+        let p = params();
+        let spike = Vector3::new(0.0, 0.0, -60.0);
+        assert_eq!(
+            unsafe_outcome(&p, &spike, 0.0, 0.0),
+            Some(Outcome::ForceLimit)
+        );
+        let mut w = ForceWindow::new(5);
+        for _ in 0..4 {
+            w.push(&Vector3::new(0.0, 0.0, -2.0));
+        }
+        let mean = w.push(&spike);
+        assert_eq!(unsafe_outcome(&p, &mean, 0.0, 0.0), None, "{mean:?}");
+        // A sustained push trips it once the window fills.
+        let tripped = (0..5)
+            .map(|_| w.push(&spike))
+            .any(|m| unsafe_outcome(&p, &m, 0.0, 0.0).is_some());
+        assert!(tripped);
     }
 
     #[test]

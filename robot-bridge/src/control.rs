@@ -30,9 +30,9 @@ use controller::action::FULL_ACTION_DIM;
 use controller::chain::ClosedChain;
 use controller::double_loop::{DoubleLoop, DoubleLoopParams, Measured};
 use controller::error::ControlError;
-use controller::grasp::{GraspDecomposition, env_from_wrists};
+use controller::grasp::GraspDecomposition;
 use controller::insertion::{
-    FORCE_CHANNELS, FORCE_SCALE, Insertion, InsertionParams, MOTION_DIM, MotionInput,
+    FORCE_CHANNELS, FORCE_SCALE, ForceWindow, Insertion, InsertionParams, MOTION_DIM, MotionInput,
     depth_in_bore, internal_force, motion_state, unsafe_outcome,
 };
 use controller::se3::Wrench;
@@ -189,6 +189,9 @@ pub struct ControlLoop<'p> {
     residual: f64,
     depth: f64,
     grasp_force: f64,
+    /// The last `task.f_max_window` F_env samples, and their mean: the force F_max judges.
+    force_window: ForceWindow,
+    judged_force: Vector3<f64>,
     motion: Vec<f64>,
     /// The last `substeps` F_env samples, scaled, as a ring starting at `head`.
     history: Vec<f64>,
@@ -270,6 +273,8 @@ impl<'p> ControlLoop<'p> {
             residual: 0.0,
             depth: 0.0,
             grasp_force: 0.0,
+            force_window: ForceWindow::new(p.task.f_max_window),
+            judged_force: Vector3::zeros(),
             motion: Vec::with_capacity(MOTION_DIM),
             history: vec![0.0; n * FORCE_CHANNELS],
             head: 0,
@@ -289,6 +294,8 @@ impl<'p> ControlLoop<'p> {
             p,
         };
         this.measure(states);
+        // As in the simulation, the window fills from the first cycle on.
+        this.force_window.clear();
         // The first observation repeats the first reading, as a reset's does.
         let sample = this.measured.env.force * FORCE_SCALE;
         for chunk in this.history.chunks_exact_mut(FORCE_CHANNELS) {
@@ -307,13 +314,14 @@ impl<'p> ControlLoop<'p> {
         self.object = estimate.pose;
         self.residual = estimate.residual_m;
         let grasp = GraspDecomposition::at_pose(&self.object, &self.p.chain.grasp);
-        let model = &self.p.control.object;
-        let r_env = self.object.rotation * self.p.control.env_point;
-        self.measured.env =
-            env_from_wrists(&grasp, &self.measured.wrist, &Wrench::zero(), model, &r_env);
+        // The simulation's estimate when `sim.env_force = "wrists"`: one definition for both.
+        self.measured.env = self
+            .control
+            .env_from_wrists(&self.measured.q, &self.measured.wrist);
         let tip = self.object * nalgebra::Point3::from(self.p.control.env_point);
         self.depth = depth_in_bore(&self.p.mouth, &tip.coords, self.p.depth_radius);
         self.grasp_force = internal_force(&grasp, &self.measured.wrist);
+        self.judged_force = self.force_window.push(&self.measured.env.force);
     }
 
     fn safety_cycle(&self, state_age: [f64; 2], target: [Joints; 2]) -> Cycle {
@@ -323,7 +331,7 @@ impl<'p> ControlLoop<'p> {
             q: self.measured.q,
             target,
             object_position: self.object.translation.vector,
-            contact_force: self.measured.env.force,
+            contact_force: self.judged_force,
             grasp_force: self.grasp_force,
         }
     }
@@ -453,7 +461,7 @@ impl<'p> ControlLoop<'p> {
         if self.outcome == Outcome::Running
             && let Some(o) = unsafe_outcome(
                 &self.p.task,
-                &self.measured,
+                &self.judged_force,
                 self.residual,
                 self.grasp_force,
             )

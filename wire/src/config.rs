@@ -257,6 +257,8 @@ pub struct TaskConfig {
     pub insertion_depth: f64,
     /// Contact force above which a step is unsafe (F_max), N.
     pub f_max: f64,
+    /// Low-level samples whose mean force `f_max` judges, 1 to 64 (paper: 1).
+    pub f_max_window: u32,
     /// Weight of the contact-force term of the reward (paper: 0.05).
     pub contact_weight: f64,
     /// Reward on success (paper: 100).
@@ -408,12 +410,34 @@ pub struct SimConfig {
     pub mount_stiffness: f64,
     /// Damping of the hole's mount in the default environment, N·s/m.
     pub mount_damping: f64,
+    /// Range `[min, max]` of the mount stiffness training episodes draw from, log-uniformly,
+    /// N/m; contains `mount_stiffness`. A range of width 0 (with `train_mount_damping`'s) draws
+    /// nothing: every training episode has the default mount.
+    pub train_mount_stiffness: [f64; 2],
+    /// Range `[min, max]` of the mount damping training episodes draw from, log-uniformly,
+    /// N·s/m; contains `mount_damping`.
+    pub train_mount_damping: [f64; 2],
+    /// What the simulation reports as `F_env`, the observation's force and the wrench `F_max`
+    /// is checked against.
+    pub env_force: EnvForce,
     /// Standard deviation of the noise on each measured force component, N.
     pub force_noise_std: f64,
     /// Constant bias on the measured force along x, y, z, N.
     pub force_bias: [f64; 3],
     /// Test environments (paper V.B, Tables II and III); at least one, names unique.
     pub materials: Vec<Material>,
+}
+
+/// Where the simulation's `F_env` comes from.
+#[derive(Deserialize, Debug, Clone, Copy, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum EnvForce {
+    /// The mount's exact wrench on the hole block: a sensor under the hole, seen through the
+    /// block's mass and spring.
+    Mount,
+    /// Estimated from both wrist wrenches and the object model (paper Eq. 2), as the robot
+    /// bridge estimates it on real arms.
+    Wrists,
 }
 
 /// One test environment: how the hole is mounted (`[[sim.materials]]`).
@@ -575,6 +599,7 @@ fn check_task(c: &Check<'_>, task: &TaskConfig) -> Result<(), ConfigError> {
         train_hole_error_fraction,
         insertion_depth,
         f_max,
+        f_max_window,
         contact_weight,
         success_bonus,
         time_bonus,
@@ -605,6 +630,7 @@ fn check_task(c: &Check<'_>, task: &TaskConfig) -> Result<(), ConfigError> {
     )?;
     c.range("insertion_depth", insertion_depth, left_open(0.0, 0.2))?;
     c.range("f_max", f_max, left_open(0.0, 1e4))?;
+    c.range("f_max_window", f_max_window, closed(1, 64))?;
     c.range("contact_weight", contact_weight, closed(0.0, 10.0))?;
     c.range("success_bonus", success_bonus, closed(0.0, 1e4))?;
     c.range("time_bonus", time_bonus, closed(0.0, 1e4))?;
@@ -717,6 +743,9 @@ fn check_sim(c: &Check<'_>, sim: &SimConfig, task: &TaskConfig) -> Result<(), Co
         friction,
         mount_stiffness,
         mount_damping,
+        train_mount_stiffness,
+        train_mount_damping,
+        env_force: _,
         force_noise_std,
         force_bias,
         ref materials,
@@ -737,6 +766,31 @@ fn check_sim(c: &Check<'_>, sim: &SimConfig, task: &TaskConfig) -> Result<(), Co
     let (mount_k, mount_b) = (left_open(0.0, 1e8), closed(0.0, 1e6));
     c.range("mount_stiffness", mount_stiffness, mount_k)?;
     c.range("mount_damping", mount_damping, mount_b)?;
+    c.ordered(
+        "train_mount_stiffness",
+        train_mount_stiffness,
+        mount_k,
+        false,
+    )?;
+    c.contains(
+        "train_mount_stiffness",
+        train_mount_stiffness,
+        "mount_stiffness",
+        mount_stiffness,
+    )?;
+    // Log-uniform: a damping range that draws needs a lower end above 0.
+    c.ordered("train_mount_damping", train_mount_damping, mount_b, false)?;
+    c.rule(
+        "train_mount_damping",
+        train_mount_damping[0] > 0.0 || train_mount_damping[1] == 0.0,
+        || "must start above 0 when it is a range (drawn log-uniformly)".to_owned(),
+    )?;
+    c.contains(
+        "train_mount_damping",
+        train_mount_damping,
+        "mount_damping",
+        mount_damping,
+    )?;
     c.range("force_noise_std", force_noise_std, closed(0.0, 100.0))?;
     c.each("force_bias", &force_bias, closed(-100.0, 100.0))?;
     c.rule("materials", !materials.is_empty(), || {
@@ -966,6 +1020,22 @@ impl<'a> Check<'a> {
         Ok(())
     }
 
+    /// The range `key` = `[min, max]` must contain `value_key` = `value`.
+    fn contains(
+        &self,
+        key: &str,
+        [min, max]: [f64; 2],
+        value_key: &str,
+        value: f64,
+    ) -> Result<(), ConfigError> {
+        self.rule(key, closed(min, max).contains(&value), || {
+            format!(
+                "= [{min}, {max}] must contain `{}` = {value}",
+                self.key(value_key)
+            )
+        })
+    }
+
     /// `key` lists hidden layer widths: at least one, each in `[1, 4096]`.
     fn layers(&self, key: &str, widths: &[usize]) -> Result<(), ConfigError> {
         self.rule(key, !widths.is_empty(), || {
@@ -1174,6 +1244,16 @@ mod tests {
                 "`controller.outer_damping_range` = [500, 500] must have min < max",
             ),
             (
+                "train_mount_stiffness =",
+                "train_mount_stiffness = [5000.0, 10000.0]",
+                "`sim.train_mount_stiffness` = [5000, 10000] must contain `sim.mount_stiffness` = 20000",
+            ),
+            (
+                "train_mount_damping =",
+                "train_mount_damping = [0.0, 2000.0]",
+                "`sim.train_mount_damping` must start above 0 when it is a range",
+            ),
+            (
                 "hole_error_mm =",
                 "hole_error_mm = [5.0, 1.0]",
                 "`task.hole_error_mm` = [5, 1] must have min <= max",
@@ -1264,6 +1344,45 @@ mod tests {
             ..search.controller.clone()
         };
         assert_eq!(planner_only, lac.controller);
+        // The bridge's variants change only how F_env is measured and which mounts train.
+        assert_eq!(lac.sim.env_force, EnvForce::Mount);
+        let search_hole = load_named("lac-search-hole-error.toml");
+        let bridge = load_named("lac-bridge.toml");
+        assert_eq!(
+            (bridge.sim.env_force, bridge.sim.force_noise_std),
+            (EnvForce::Wrists, 0.3)
+        );
+        let measured_as_mount = SimConfig {
+            env_force: EnvForce::Mount,
+            force_noise_std: 0.0,
+            ..bridge.sim.clone()
+        };
+        assert_eq!(measured_as_mount, search_hole.sim);
+        assert_eq!(bridge.task.f_max_window, 5, "F_max judges 10 ms");
+        let judged_per_sample = TaskConfig {
+            f_max_window: 1,
+            ..bridge.task.clone()
+        };
+        assert_eq!(
+            (&judged_per_sample, &bridge.controller, &bridge.sac),
+            (&search_hole.task, &search_hole.controller, &search_hole.sac)
+        );
+        let materials = load_named("lac-bridge-materials.toml");
+        for m in &materials.sim.materials {
+            let [k, b] = [
+                materials.sim.train_mount_stiffness,
+                materials.sim.train_mount_damping,
+            ];
+            assert!(
+                closed(k[0], k[1]).contains(&m.mount_stiffness),
+                "{}",
+                m.name
+            );
+            assert!(closed(b[0], b[1]).contains(&m.mount_damping), "{}", m.name);
+        }
+        for c in [&search_hole, &bridge, &materials] {
+            assert_ne!(c.run.name, lac.run.name);
+        }
         for c in [&td3, &sac, &fixed, &no_lstm] {
             assert_ne!(c.run.name, lac.run.name);
             assert_eq!(

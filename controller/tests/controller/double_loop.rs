@@ -353,3 +353,28 @@ fn pd_planner_converges_without_overshoot_and_respects_its_step() {
     }
     assert!((x - target).norm() < 1e-9);
 }
+
+proptest! {
+    /// The bridge's `F_env`: the wrists that hold the object against an environment wrench, at
+    /// the pose the joints give, give that wrench back; a plain hold gives zero.
+    #[test]
+    fn env_from_wrists_recovers_the_environment_wrench_the_wrists_balance(
+        force in prop::array::uniform3(-60.0f64..60.0),
+        torque in prop::array::uniform3(-3.0f64..3.0),
+        dz in -0.05f64..0.05,
+        yaw in -0.3f64..0.3,
+    ) {
+        let (layout, _) = start();
+        let object = Isometry3::new(Vector3::new(0.0, 0.01, 0.35 + dz), Vector3::z() * yaw);
+        let dl = DoubleLoop::new(layout.chain(), params(OuterImpedance::Variable), &object);
+        let q = layout.joints_for(&object).unwrap();
+        let env = Wrench::new(Vector3::from(force), Vector3::from(torque));
+        let r_env = object.rotation * dl.params().env_point;
+        let g = GraspDecomposition::at_pose(&object, &dl.chain().grasp);
+        let wrist = g.shared(&arm_demand(&Wrench::zero(), &dl.params().object, &env, &r_env));
+        let back = dl.env_from_wrists(&q, &wrist);
+        prop_assert!((back.to_vector() - env.to_vector()).norm() < 1e-6, "{back:?} vs {env:?}");
+        let rest = dl.env_from_wrists(&q, &static_hold(&dl, &object));
+        prop_assert!(rest.to_vector().norm() < 1e-9, "{rest:?}");
+    }
+}
