@@ -43,6 +43,7 @@
 use crate::error::EnvError;
 use crate::params::{MountParams, SceneParams};
 use crate::sim::Scene;
+use controller::chain::ObjectEstimate;
 use controller::double_loop::{DoubleLoop, DoubleLoopParams, Measured};
 use controller::error::ControlError;
 use controller::grasp::GraspDecomposition;
@@ -378,13 +379,20 @@ impl PegInHoleEnv {
     }
 }
 
-/// The sensors now, with `F_env` from `source`.
-fn measure(scene: &mut Scene, control: &DoubleLoop, source: EnvForce) -> Measured {
+/// The sensors now, with `F_env` from `source`, and the object's pose as the joints give it
+/// with its grasp decomposition.
+fn measure(
+    scene: &mut Scene,
+    control: &DoubleLoop,
+    source: EnvForce,
+) -> (Measured, ObjectEstimate, GraspDecomposition) {
     let mut measured = scene.measure();
+    let estimate = scene.chain().object_from_joints(&measured.q);
+    let grasp = GraspDecomposition::at_pose(&estimate.pose, &scene.chain().grasp);
     if source == EnvForce::Wrists {
-        measured.env = control.env_from_wrists(&measured.q, &measured.wrist);
+        measured.env = control.env_from_wrists(&estimate.pose, &grasp, &measured.wrist);
     }
-    measured
+    (measured, estimate, grasp)
 }
 
 /// The state of `episode` now, as a trace sample.
@@ -449,7 +457,7 @@ impl Env for PegInHoleEnv {
         let mouth_nominal = setup.hole.translation.vector - setup.hole_error;
         let insertion = Insertion::new(&p.task, setup.goal, &mouth_nominal);
         let control = DoubleLoop::new(*scene.chain(), p.control, &start);
-        let measured = measure(&mut scene, &control, p.env_force);
+        let (measured, ..) = measure(&mut scene, &control, p.env_force);
         let t0 = scene.time();
         let episode = Episode {
             scene,
@@ -514,18 +522,15 @@ impl Env for PegInHoleEnv {
             };
             episode.scene.set_joint_targets(&out.q_target)?;
             episode.scene.step()?;
-            episode.measured = measure(&mut episode.scene, &episode.control, p.env_force);
+            let (measured, estimate, grasp) =
+                measure(&mut episode.scene, &episode.control, p.env_force);
+            episode.measured = measured;
             if self.tracing {
                 self.trace.push(sample(episode));
             }
             let f = episode.measured.env.force;
             forces.extend_from_slice(f.as_slice());
             max_force = max_force.max(f.norm());
-            let estimate = episode
-                .scene
-                .chain()
-                .object_from_joints(&episode.measured.q);
-            let grasp = GraspDecomposition::at_pose(&estimate.pose, &episode.scene.chain().grasp);
             let squeeze = internal_force(&grasp, &episode.measured.wrist);
             let judged = episode.force_window.push(&f);
             unsafe_outcome = unsafe_outcome_of(&p.task, &judged, estimate.residual_m, squeeze);

@@ -224,14 +224,19 @@ impl DoubleLoop {
     }
 
     /// `F_env` as a robot without a sensor at the contact estimates it, about
-    /// [`DoubleLoopParams::env_point`]: paper Eq. 2 from both wrist wrenches, at the object pose
-    /// the joints `q` give, the object's inertial wrench neglected (the robot bridge's
-    /// estimate).
-    pub fn env_from_wrists(&self, q: &[Joints; 2], wrist: &[Wrench; 2]) -> Wrench {
-        let object = self.chain.object_from_joints(q).pose;
-        let grasp = GraspDecomposition::at_pose(&object, &self.chain.grasp);
+    /// [`DoubleLoopParams::env_point`]: paper Eq. 2 from both wrist wrenches, the object's
+    /// inertial wrench neglected (the robot bridge's estimate). `object` is the pose the joints
+    /// give ([`ClosedChain::object_from_joints`]) and `grasp` its decomposition
+    /// (`GraspDecomposition::at_pose(object, &chain.grasp)`), which the caller has already
+    /// computed for its other checks.
+    pub fn env_from_wrists(
+        &self,
+        object: &Isometry3<f64>,
+        grasp: &GraspDecomposition,
+        wrist: &[Wrench; 2],
+    ) -> Wrench {
         let r_env = object.rotation * self.params.env_point;
-        env_from_wrists(&grasp, wrist, &Wrench::zero(), &self.params.object, &r_env)
+        env_from_wrists(grasp, wrist, &Wrench::zero(), &self.params.object, &r_env)
     }
 
     /// Back to rest at `object`: filters, planner and ramp cleared, zero action.

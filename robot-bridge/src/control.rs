@@ -315,9 +315,9 @@ impl<'p> ControlLoop<'p> {
         self.residual = estimate.residual_m;
         let grasp = GraspDecomposition::at_pose(&self.object, &self.p.chain.grasp);
         // The simulation's estimate when `sim.env_force = "wrists"`: one definition for both.
-        self.measured.env = self
-            .control
-            .env_from_wrists(&self.measured.q, &self.measured.wrist);
+        self.measured.env =
+            self.control
+                .env_from_wrists(&self.object, &grasp, &self.measured.wrist);
         let tip = self.object * nalgebra::Point3::from(self.p.control.env_point);
         self.depth = depth_in_bore(&self.p.mouth, &tip.coords, self.p.depth_radius);
         self.grasp_force = internal_force(&grasp, &self.measured.wrist);

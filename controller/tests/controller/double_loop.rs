@@ -372,9 +372,12 @@ proptest! {
         let r_env = object.rotation * dl.params().env_point;
         let g = GraspDecomposition::at_pose(&object, &dl.chain().grasp);
         let wrist = g.shared(&arm_demand(&Wrench::zero(), &dl.params().object, &env, &r_env));
-        let back = dl.env_from_wrists(&q, &wrist);
+        // At the pose the joints give, as the bridge and the simulation call it.
+        let seen = dl.chain().object_from_joints(&q).pose;
+        let g_seen = GraspDecomposition::at_pose(&seen, &dl.chain().grasp);
+        let back = dl.env_from_wrists(&seen, &g_seen, &wrist);
         prop_assert!((back.to_vector() - env.to_vector()).norm() < 1e-6, "{back:?} vs {env:?}");
-        let rest = dl.env_from_wrists(&q, &static_hold(&dl, &object));
+        let rest = dl.env_from_wrists(&seen, &g_seen, &static_hold(&dl, &object));
         prop_assert!(rest.to_vector().norm() < 1e-9, "{rest:?}");
     }
 }
