@@ -203,18 +203,89 @@ impl<'a> MatMut<'a> {
         self.data[i * self.rs + j * self.cs] = v;
     }
 
-    /// Sets every row to `row` (length [`cols`](Self::cols)).
-    pub fn fill_rows(&mut self, row: &[f32]) {
-        assert_eq!(row.len(), self.cols, "fill_rows: row length");
-        if self.cs == 1 {
-            for i in 0..self.rows {
-                self.data[i * self.rs..i * self.rs + self.cols].copy_from_slice(row);
-            }
+    /// Copies `src`, of the same shape, into this view.
+    ///
+    /// # Panics
+    /// If the shapes differ.
+    pub fn copy_from(&mut self, src: MatRef<'_>) {
+        let (rows, cols) = (self.rows, self.cols);
+        assert!(
+            src.rows == rows && src.cols == cols,
+            "copy_from: ({}x{}) into ({rows}x{cols})",
+            src.rows,
+            src.cols
+        );
+        if rows == 0 || cols == 0 {
             return;
         }
-        for i in 0..self.rows {
-            for (j, &v) in row.iter().enumerate() {
-                self.data[i * self.rs + j * self.cs] = v;
+        let dense = |rs: usize, cs: usize| (cs == 1 && rs == cols) || (rs == 1 && cs == rows);
+        if (self.rs, self.cs) == (src.rs, src.cs) && dense(self.rs, self.cs) {
+            self.data[..rows * cols].copy_from_slice(&src.data[..rows * cols]);
+            return;
+        }
+        for i in 0..rows {
+            for j in 0..cols {
+                self.data[i * self.rs + j * self.cs] = src.data[i * src.rs + j * src.cs];
+            }
+        }
+    }
+
+    /// Adds `row` (length [`cols`](Self::cols)) to every row, then applies ReLU if `relu`: a
+    /// bias and its activation in one pass, vectorised along whichever dimension is contiguous.
+    pub fn add_row(&mut self, row: &[f32], relu: bool) {
+        assert_eq!(row.len(), self.cols, "add_row: row length");
+        let (rows, cols, rs, cs) = (self.rows, self.cols, self.rs, self.cs);
+        if rows == 0 || cols == 0 {
+            return;
+        }
+        let data = &mut *self.data;
+        let lo = if relu { 0.0 } else { f32::NEG_INFINITY };
+        simd::vectorized(
+            #[inline(always)]
+            || {
+                if cs == 1 {
+                    for i in 0..rows {
+                        for (y, &b) in data[i * rs..i * rs + cols].iter_mut().zip(row) {
+                            *y = (*y + b).max(lo);
+                        }
+                    }
+                } else if rs == 1 {
+                    for (j, &b) in row.iter().enumerate() {
+                        for y in &mut data[j * cs..j * cs + rows] {
+                            *y = (*y + b).max(lo);
+                        }
+                    }
+                } else {
+                    for i in 0..rows {
+                        for (j, &b) in row.iter().enumerate() {
+                            let y = &mut data[i * rs + j * cs];
+                            *y = (*y + b).max(lo);
+                        }
+                    }
+                }
+            },
+        );
+    }
+}
+
+impl MatRef<'_> {
+    /// The sum of every column into `out` (length [`cols`](Self::cols)).
+    pub fn col_sums(&self, out: &mut [f32]) {
+        assert_eq!(out.len(), self.cols, "col_sums: output length");
+        let (rows, cols, rs, cs) = (self.rows, self.cols, self.rs, self.cs);
+        out.fill(0.0);
+        if rows == 0 || cols == 0 {
+            return;
+        }
+        if cs == 1 {
+            simd::col_sums(&self.data[..(rows - 1) * rs + cols], rows, rs, out);
+        } else if rs == 1 {
+            for (j, o) in out.iter_mut().enumerate() {
+                *o = simd::sum(&self.data[j * cs..j * cs + rows]);
+            }
+        } else {
+            for (j, o) in out.iter_mut().enumerate() {
+                *o = (0..rows).map(|i| self.data[i * rs + j * cs]).sum();
             }
         }
     }

@@ -127,6 +127,7 @@ impl ForceEncoder {
             let lstm_cache = cache.lstm.as_mut().expect("an LSTM encoder's cache");
             let hidden = lstm.hidden();
             let h = MatRef::new(lstm_cache.h_last(batch), batch, hidden);
+            let dfeat = MatRef::new(dfeat, batch, proj.out_dim());
             proj.backward_params(g, h, dfeat, par);
             let dh = &mut cache.dh[..batch * hidden];
             proj.backward_input(p, dfeat, 0, MatMut::new(dh, batch, hidden), false, par);
@@ -274,7 +275,6 @@ impl Actor {
         let hid = self
             .trunk
             .forward(p, MatRef::new(x0, batch, d), &mut cache.trunk, par);
-        let hid = MatRef::new(hid, batch, self.trunk.out_dim());
         let n = batch * a;
         self.mu
             .forward(p, hid, MatMut::new(&mut cache.mu[..n], batch, a), par);
@@ -318,8 +318,8 @@ impl Actor {
         let (m, d, a) = (self.motion_dim, self.trunk.in_dim(), self.action_dim);
         let n = batch * a;
         let hidden = self.trunk.out_dim();
-        let hid = MatRef::new(cache.trunk.output(batch * hidden), batch, hidden);
-        let dhid = MatMut::new(&mut cache.dhid[..batch * hidden], batch, hidden);
+        // Feature-major, as the trunk keeps its activations.
+        let dhid = MatMut::strided(&mut cache.dhid[..batch * hidden], batch, hidden, 1, batch);
         if cache.sampled {
             let dlogp = dlogp.expect("a sampled forward's backward needs dlogp");
             self.head.backward(
@@ -329,22 +329,21 @@ impl Actor {
                 &mut cache.dmu[..n],
                 &mut cache.dls[..n],
             );
-            let log_std = self.log_std.as_ref().expect("a sampling actor has log_std");
-            log_std.backward_params(g, hid, &cache.dls[..n], par);
-            self.mu.backward_params(g, hid, &cache.dmu[..n], par);
-            let mut dhid = dhid;
-            self.mu
-                .backward_input(p, &cache.dmu[..n], 0, dhid.rb_mut(), false, par);
-            log_std.backward_input(p, &cache.dls[..n], 0, dhid, true, par);
         } else {
             squash_backward(&cache.action[..n], &da[..n], &mut cache.dmu[..n]);
-            if let Some(log_std) = &self.log_std {
-                cache.dls[..n].fill(0.0);
-                log_std.backward_params(g, hid, &cache.dls[..n], par);
+            cache.dls[..n].fill(0.0);
+        }
+        let hid = cache.trunk.output();
+        let dmu = MatRef::new(&cache.dmu[..n], batch, a);
+        let dls = MatRef::new(&cache.dls[..n], batch, a);
+        self.mu.backward_params(g, hid, dmu, par);
+        let mut dhid = dhid;
+        self.mu.backward_input(p, dmu, 0, dhid.rb_mut(), false, par);
+        if let Some(log_std) = &self.log_std {
+            log_std.backward_params(g, hid, dls, par);
+            if cache.sampled {
+                log_std.backward_input(p, dls, 0, dhid, true, par);
             }
-            self.mu.backward_params(g, hid, &cache.dmu[..n], par);
-            self.mu
-                .backward_input(p, &cache.dmu[..n], 0, dhid, false, par);
         }
         let f = self.encoder.features();
         let dfeat = self
@@ -352,7 +351,7 @@ impl Actor {
             .learns()
             .then(|| (m, MatMut::new(&mut cache.dfeat[..batch * f], batch, f)));
         let x0 = MatRef::new(&cache.x0[..batch * d], batch, d);
-        let dhid = &cache.dhid[..batch * hidden];
+        let dhid = MatRef::strided(&cache.dhid[..batch * hidden], batch, hidden, 1, batch);
         self.trunk.backward(
             p,
             g,
@@ -453,7 +452,8 @@ impl Critic {
         self.encoder
             .forward(p, forces, batch, &mut cache.enc, feat, par);
         self.mlp
-            .forward(p, MatRef::new(x0, batch, d), &mut cache.mlp, par)
+            .forward(p, MatRef::new(x0, batch, d), &mut cache.mlp, par);
+        cache.mlp.output_values()
     }
 
     /// Parameter gradients (MLP and encoder) into `g` from `dq: [batch]` for the last forward.
@@ -477,7 +477,7 @@ impl Critic {
             g,
             x0,
             &mut cache.mlp,
-            &dq[..batch],
+            MatRef::new(&dq[..batch], batch, 1),
             dfeat,
             ParamGrads::Yes,
             par,
@@ -506,7 +506,7 @@ impl Critic {
             &mut [],
             x0,
             &mut cache.mlp,
-            &dq[..batch],
+            MatRef::new(&dq[..batch], batch, 1),
             Some((first, dact)),
             ParamGrads::No,
             par,

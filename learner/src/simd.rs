@@ -254,15 +254,16 @@ pub fn broadcast_rows(out: &mut [f32], bias: &[f32], rows: usize) {
     }
 }
 
-/// Column sums of the row-major `rows × out.len()` matrix `x`, written to `out`.
-pub fn col_sums(x: &[f32], rows: usize, out: &mut [f32]) {
+/// Column sums of the `rows × out.len()` matrix `x` whose rows start `rs` apart, written to
+/// `out`.
+pub fn col_sums(x: &[f32], rows: usize, rs: usize, out: &mut [f32]) {
     let cols = out.len();
     vectorized(
         #[inline(always)]
         || {
             out.fill(0.0);
-            for row in x.chunks_exact(cols).take(rows) {
-                for (o, &v) in out.iter_mut().zip(row) {
+            for i in 0..rows {
+                for (o, &v) in out.iter_mut().zip(&x[i * rs..i * rs + cols]) {
                     *o += v;
                 }
             }

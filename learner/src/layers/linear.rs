@@ -2,7 +2,6 @@
 
 use crate::matmul::{MatMut, MatRef, Par, matmul};
 use crate::params::{Slot, VarBuilder};
-use crate::simd;
 
 /// A fully connected layer.
 #[derive(Debug, Clone)]
@@ -43,25 +42,28 @@ impl Linear {
         MatRef::new(self.weight.of(p), self.out_dim, self.in_dim)
     }
 
-    /// `y = x Wᵀ + b` for `x: [batch, in]` into `y: [batch, out]`.
-    pub fn forward(&self, p: &[f32], x: MatRef<'_>, mut y: MatMut<'_>, par: Par) {
-        y.fill_rows(self.bias.of(p));
-        matmul(y, x, self.weight(p).t(), true, par);
+    /// `y = x Wᵀ + b` for `x: [batch, in]` into `y: [batch, out]`, each in any layout.
+    pub fn forward(&self, p: &[f32], x: MatRef<'_>, y: MatMut<'_>, par: Par) {
+        self.forward_act(p, x, y, false, par);
+    }
+
+    /// [`forward`](Self::forward), then ReLU in the same pass over `y` if `relu`.
+    pub fn forward_act(&self, p: &[f32], x: MatRef<'_>, mut y: MatMut<'_>, relu: bool, par: Par) {
+        matmul(y.rb_mut(), x, self.weight(p).t(), false, par);
+        y.add_row(self.bias.of(p), relu);
     }
 
     /// Parameter gradients from the input `x` and the output gradient `dy: [batch, out]`:
     /// `dW = dyᵀ x` and `db = Σ_rows dy`, written into `g` (laid out like the store).
-    pub fn backward_params(&self, g: &mut [f32], x: MatRef<'_>, dy: &[f32], par: Par) {
-        let batch = x.rows();
-        let dy = &dy[..batch * self.out_dim];
+    pub fn backward_params(&self, g: &mut [f32], x: MatRef<'_>, dy: MatRef<'_>, par: Par) {
         matmul(
             MatMut::new(self.weight.of_mut(g), self.out_dim, self.in_dim),
-            MatRef::new(dy, batch, self.out_dim).t(),
+            dy.t(),
             x,
             false,
             par,
         );
-        simd::col_sums(dy, batch, self.bias.of_mut(g));
+        dy.col_sums(self.bias.of_mut(g));
     }
 
     /// Input gradient for input columns `first..first + dx.cols()`: `dx = dy W[:, cols]`, or
@@ -69,17 +71,16 @@ impl Linear {
     pub fn backward_input(
         &self,
         p: &[f32],
-        dy: &[f32],
+        dy: MatRef<'_>,
         first: usize,
         dx: MatMut<'_>,
         accumulate: bool,
         par: Par,
     ) {
-        let batch = dx.rows();
         let cols = dx.cols();
         matmul(
             dx,
-            MatRef::new(&dy[..batch * self.out_dim], batch, self.out_dim),
+            dy,
             self.weight(p).cols_range(first, cols),
             accumulate,
             par,

@@ -1,5 +1,11 @@
 //! A stack of linear layers with ReLU between them: PyTorch's `nn.Sequential(Linear, ReLU, ...)`,
 //! so the linear layers are named `0`, `2`, `4`, ...
+//!
+//! Every layer's output is kept feature-major, `[out][batch]` (each feature's batch
+//! contiguous): `gemm` then multiplies the activations as they lie and packs no weights, where a
+//! batch-major output made it pack the whole weight matrix on every forward (a 256x256 layer at
+//! batch 128 takes 97 µs so against 120 µs). The input, and the gradients handed in and out,
+//! may have any layout.
 
 use crate::layers::Linear;
 use crate::matmul::{MatMut, MatRef, Par};
@@ -13,12 +19,24 @@ pub struct Mlp {
     relu_last: bool,
 }
 
-/// What [`Mlp::forward`] keeps for [`Mlp::backward`], sized for a batch.
+/// What [`Mlp::forward`] keeps for [`Mlp::backward`], sized for a batch: every layer's output
+/// and two gradient buffers, each feature-major for the batch of the last forward.
 #[derive(Debug, Clone)]
 pub struct MlpCache {
     batch: usize,
+    rows: usize,
     outs: Vec<Vec<f32>>,
     grad: [Vec<f32>; 2],
+}
+
+/// The feature-major `[cols][rows]` matrix at the start of `data`, as a `rows × cols` view.
+fn feature_major(data: &[f32], rows: usize, cols: usize) -> MatRef<'_> {
+    MatRef::strided(data, rows, cols, 1, rows)
+}
+
+/// [`feature_major`], mutable.
+fn feature_major_mut(data: &mut [f32], rows: usize, cols: usize) -> MatMut<'_> {
+    MatMut::strided(data, rows, cols, 1, rows)
 }
 
 /// Which gradients an [`Mlp::backward`] computes besides the input's.
@@ -31,9 +49,17 @@ pub enum ParamGrads {
 }
 
 impl MlpCache {
-    /// The first `len` values of the last layer's output of the last forward.
-    pub fn output(&self, len: usize) -> &[f32] {
-        &self.outs[self.outs.len() - 1][..len]
+    /// The last layer's output of the last forward, `[batch, out]` (a feature-major view).
+    pub fn output(&self) -> MatRef<'_> {
+        let out = &self.outs[self.outs.len() - 1];
+        feature_major(out, self.rows, out.len() / self.batch.max(1))
+    }
+
+    /// The values of [`output`](Self::output) as they lie, `[out][batch]`: for a one-wide last
+    /// layer, one value per row.
+    pub fn output_values(&self) -> &[f32] {
+        let out = &self.outs[self.outs.len() - 1];
+        &out[..self.rows * (out.len() / self.batch.max(1))]
     }
 }
 
@@ -73,6 +99,7 @@ impl Mlp {
         let widest = self.layers.iter().map(Linear::out_dim).max().unwrap_or(0);
         MlpCache {
             batch,
+            rows: 0,
             outs: self
                 .layers
                 .iter()
@@ -82,7 +109,8 @@ impl Mlp {
         }
     }
 
-    /// The output `[batch, out]` for the input `x: [batch, in]`.
+    /// The output `[batch, out]` (a feature-major view into the cache) for the input
+    /// `x: [batch, in]`.
     ///
     /// # Panics
     /// If the batch exceeds the cache's.
@@ -92,27 +120,25 @@ impl Mlp {
         x: MatRef<'_>,
         cache: &'c mut MlpCache,
         par: Par,
-    ) -> &'c [f32] {
+    ) -> MatRef<'c> {
         let batch = x.rows();
         assert!(
             batch <= cache.batch,
             "batch {batch} > cache {}",
             cache.batch
         );
+        cache.rows = batch;
         let last = self.layers.len() - 1;
         for (i, layer) in self.layers.iter().enumerate() {
             let (before, rest) = cache.outs.split_at_mut(i);
-            let y = &mut rest[0][..batch * layer.out_dim()];
+            let y = feature_major_mut(&mut rest[0], batch, layer.out_dim());
             let input = match i {
                 0 => x,
-                _ => MatRef::new(&before[i - 1], batch, layer.in_dim()),
+                _ => feature_major(&before[i - 1], batch, layer.in_dim()),
             };
-            layer.forward(p, input, MatMut::new(y, batch, layer.out_dim()), par);
-            if i < last || self.relu_last {
-                simd::relu(y);
-            }
+            layer.forward_act(p, input, y, i < last || self.relu_last, par);
         }
-        &cache.outs[last][..batch * self.out_dim()]
+        cache.output()
     }
 
     /// Backward from the output gradient `dout: [batch, out]` of the last
@@ -125,24 +151,28 @@ impl Mlp {
         g: &mut [f32],
         x: MatRef<'_>,
         cache: &mut MlpCache,
-        dout: &[f32],
+        dout: MatRef<'_>,
         dx: Option<(usize, MatMut<'_>)>,
         grads: ParamGrads,
         par: Par,
     ) {
         let batch = x.rows();
+        assert_eq!(
+            batch, cache.rows,
+            "backward on another batch than the forward's"
+        );
         let last = self.layers.len() - 1;
         let [cur, prev] = &mut cache.grad;
         let n_out = batch * self.out_dim();
-        cur[..n_out].copy_from_slice(&dout[..n_out]);
+        feature_major_mut(&mut cur[..n_out], batch, self.out_dim()).copy_from(dout);
         if self.relu_last {
             simd::relu_backward(&mut cur[..n_out], &cache.outs[last][..n_out]);
         }
         for (i, layer) in self.layers.iter().enumerate().rev() {
-            let dy = &cur[..batch * layer.out_dim()];
+            let dy = feature_major(cur, batch, layer.out_dim());
             let input = match i {
                 0 => x,
-                _ => MatRef::new(&cache.outs[i - 1], batch, layer.in_dim()),
+                _ => feature_major(&cache.outs[i - 1], batch, layer.in_dim()),
             };
             if grads == ParamGrads::Yes {
                 layer.backward_params(g, input, dy, par);
@@ -153,7 +183,7 @@ impl Mlp {
                     p,
                     dy,
                     0,
-                    MatMut::new(&mut prev[..n_in], batch, layer.in_dim()),
+                    feature_major_mut(&mut prev[..n_in], batch, layer.in_dim()),
                     false,
                     par,
                 );
@@ -162,7 +192,7 @@ impl Mlp {
             }
         }
         if let Some((first, dx)) = dx {
-            let dy = &cur[..batch * self.layers[0].out_dim()];
+            let dy = feature_major(cur, batch, self.layers[0].out_dim());
             self.layers[0].backward_input(p, dy, first, dx, false, par);
         }
     }

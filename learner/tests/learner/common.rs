@@ -1,6 +1,7 @@
 //! Shared helpers: small shapes and parameters, and the directional finite-difference check.
 
 use controller::task::Spaces;
+use learner::matmul::MatRef;
 use learner::{LearnerParams, Rng};
 
 /// Small shapes for fast tests (hidden sizes not multiples of the SIMD width on purpose).
@@ -30,6 +31,13 @@ pub fn normals(rng: &mut Rng, n: usize) -> Vec<f32> {
     let mut v = vec![0.0; n];
     rng.fill_normal(&mut v);
     v
+}
+
+/// The values of a view, row by row (batch-major), whatever its layout.
+pub fn rows_of(m: MatRef<'_>) -> Vec<f32> {
+    (0..m.rows())
+        .flat_map(|i| (0..m.cols()).map(move |j| m.at(i, j)))
+        .collect()
 }
 
 /// Σ c ⊙ y in f64.

@@ -11,7 +11,9 @@ use learner::nets::{Actor, ActorMode, Critic};
 use learner::params::ParamStore;
 use learner::{Algorithm, EncoderKind, LearnerParams, Rng};
 
-use crate::common::{SPACES, best_directional, directional, normals, small_params, weighted};
+use crate::common::{
+    SPACES, best_directional, directional, normals, rows_of, small_params, weighted,
+};
 
 const LAYER_TOL: f64 = 2e-3;
 const NET_TOL: f64 = 2e-3;
@@ -30,11 +32,16 @@ fn linear_backward_matches_finite_differences() {
         weighted(&c, &y)
     };
     let mut g = vec![0.0; store.len()];
-    lin.backward_params(&mut g, MatRef::new(&x, b, i), &c, Par::SEQ);
+    lin.backward_params(
+        &mut g,
+        MatRef::new(&x, b, i),
+        MatRef::new(&c, b, o),
+        Par::SEQ,
+    );
     let mut dx = vec![0.0; b * i];
     lin.backward_input(
         store.data(),
-        &c,
+        MatRef::new(&c, b, o),
         0,
         MatMut::new(&mut dx, b, i),
         false,
@@ -72,7 +79,7 @@ fn linear_backward_matches_finite_differences() {
     let mut part = vec![1.0; b * 3];
     lin.backward_input(
         store.data(),
-        &c,
+        MatRef::new(&c, b, o),
         2,
         MatMut::new(&mut part, b, 3),
         true,
@@ -109,7 +116,7 @@ fn mlp_backward_matches_finite_differences() {
         let mut cache = mlp.cache(b);
         let mut forward = |p: &[f32], x: &[f32]| {
             let y = mlp.forward(p, MatRef::new(x, b, dims[0]), &mut cache, Par::SEQ);
-            weighted(&c, y)
+            weighted(&c, &rows_of(y))
         };
         forward(store.data(), &x);
         let mut cache2 = mlp.cache(b);
@@ -126,7 +133,7 @@ fn mlp_backward_matches_finite_differences() {
             &mut g,
             MatRef::new(&x, b, dims[0]),
             &mut cache2,
-            &c,
+            MatRef::new(&c, b, dims[3]),
             Some((2, MatMut::new(&mut dx, b, 4))),
             ParamGrads::Yes,
             Par::SEQ,

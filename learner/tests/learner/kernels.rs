@@ -59,6 +59,53 @@ fn matmul_matches_plain_loops_in_every_layout() {
     }
 }
 
+/// The three layouts of a `rows × cols` view over a buffer of `rows * cols + 7` values:
+/// row-major, column-major (feature-major), and padded rows (neither stride 1 beyond a row).
+fn layouts(rows: usize, cols: usize) -> [(usize, usize); 3] {
+    [(cols, 1), (1, rows), (cols + 1, 1)]
+}
+
+#[test]
+fn bias_relu_column_sums_and_copies_agree_in_every_layout() {
+    let mut rng = Rng::seed_from(5);
+    let (rows, cols) = (5, 19);
+    let bias = normals(&mut rng, cols);
+    let src = normals(&mut rng, rows * (cols + 1));
+    for (rs, cs) in layouts(rows, cols) {
+        for relu in [false, true] {
+            let mut data = src.clone();
+            MatMut::strided(&mut data, rows, cols, rs, cs).add_row(&bias, relu);
+            for i in 0..rows {
+                for j in 0..cols {
+                    let x = src[i * rs + j * cs] + bias[j];
+                    let want = if relu { x.max(0.0) } else { x };
+                    assert_eq!(data[i * rs + j * cs], want, "({rs}, {cs}) [{i}, {j}]");
+                }
+            }
+        }
+        let view = MatRef::strided(&src, rows, cols, rs, cs);
+        let mut sums = vec![9.0; cols];
+        view.col_sums(&mut sums);
+        for (j, &s) in sums.iter().enumerate() {
+            let want: f32 = (0..rows).map(|i| view.at(i, j)).sum();
+            assert!(
+                (s - want).abs() < 1e-5,
+                "({rs}, {cs}) column {j}: {s} vs {want}"
+            );
+        }
+        for (drs, dcs) in layouts(rows, cols) {
+            let mut out = vec![0.0; rows * (cols + 1)];
+            MatMut::strided(&mut out, rows, cols, drs, dcs).copy_from(view);
+            let copied = MatRef::strided(&out, rows, cols, drs, dcs);
+            for i in 0..rows {
+                for j in 0..cols {
+                    assert_eq!(copied.at(i, j), view.at(i, j));
+                }
+            }
+        }
+    }
+}
+
 #[test]
 #[should_panic(expected = "overruns")]
 fn a_view_past_its_slice_is_refused() {
