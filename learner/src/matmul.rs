@@ -310,6 +310,9 @@ pub fn matmul(c: MatMut<'_>, a: MatRef<'_>, b: MatRef<'_>, accumulate: bool, par
     if m == 1 {
         return row_times(c, a, b, accumulate);
     }
+    if k == 1 {
+        return outer(c, a, b, accumulate);
+    }
     // SAFETY: the views were checked at construction to address only elements inside their
     // slices, and `c`'s elements are distinct; `c` is borrowed mutably, so it aliases neither
     // `a` nor `b`. Strides fit in isize because every offset fits in a slice length.
@@ -336,6 +339,45 @@ pub fn matmul(c: MatMut<'_>, a: MatRef<'_>, b: MatRef<'_>, accumulate: bool, par
             par.gemm(),
         );
     }
+}
+
+/// `c (m × n) (+)= a (m × 1) · b (1 × n)`, an outer product, along whichever dimension of `c`
+/// is contiguous (`gemm` would run its micro-kernel over a depth of one).
+fn outer(c: MatMut<'_>, a: MatRef<'_>, b: MatRef<'_>, accumulate: bool) {
+    let (m, n) = (c.rows, c.cols);
+    let (crs, ccs) = (c.rs, c.cs);
+    let out = c.data;
+    simd::vectorized(
+        #[inline(always)]
+        || {
+            if crs == 1 && a.rs == 1 {
+                // Column j of c is b[j] times the contiguous column a.
+                let col = &a.data[..m];
+                for j in 0..n {
+                    let bj = b.data[j * b.cs];
+                    let dst = &mut out[j * ccs..j * ccs + m];
+                    if accumulate {
+                        for (d, &x) in dst.iter_mut().zip(col) {
+                            *d = x.mul_add(bj, *d);
+                        }
+                    } else {
+                        for (d, &x) in dst.iter_mut().zip(col) {
+                            *d = x * bj;
+                        }
+                    }
+                }
+                return;
+            }
+            for i in 0..m {
+                let ai = a.data[i * a.rs];
+                for j in 0..n {
+                    let d = &mut out[i * crs + j * ccs];
+                    let v = ai * b.data[j * b.cs];
+                    *d = if accumulate { *d + v } else { v };
+                }
+            }
+        },
+    );
 }
 
 /// `c (1 × n) (+)= a (1 × k) · b (k × n)` without allocating.

@@ -171,6 +171,8 @@ pub struct ActorCache {
     trunk: MlpCache,
     mu: Vec<f32>,
     log_std: Vec<f32>,
+    /// A head's output feature-major, before it is laid out batch-major in `mu` or `log_std`.
+    head_fm: Vec<f32>,
     squash: SquashCache,
     sampled: bool,
     /// The actions of the last forward, `[batch, action]`.
@@ -231,6 +233,7 @@ impl Actor {
             trunk: self.trunk.cache(batch),
             mu: vec![0.0; batch * a],
             log_std: vec![0.0; batch * a],
+            head_fm: vec![0.0; batch * a],
             squash: self.head.cache(batch),
             sampled: false,
             action: vec![0.0; batch * a],
@@ -276,15 +279,14 @@ impl Actor {
             .trunk
             .forward(p, MatRef::new(x0, batch, d), &mut cache.trunk, par);
         let n = batch * a;
-        self.mu
-            .forward(p, hid, MatMut::new(&mut cache.mu[..n], batch, a), par);
+        head_forward(&self.mu, p, hid, &mut cache.head_fm, &mut cache.mu, par);
         match mode {
             ActorMode::Sample(eps) => {
                 let log_std = self
                     .log_std
                     .as_ref()
                     .expect("sampling needs a log_std head");
-                log_std.forward(p, hid, MatMut::new(&mut cache.log_std[..n], batch, a), par);
+                head_forward(log_std, p, hid, &mut cache.head_fm, &mut cache.log_std, par);
                 self.head.sample(
                     &cache.mu[..n],
                     &cache.log_std[..n],
@@ -366,6 +368,34 @@ impl Actor {
         self.encoder
             .backward(p, g, &mut cache.enc, dfeat, batch, par);
     }
+}
+
+/// A head's output `[batch, out]` for the trunk's feature-major `hid`, batch-major into `out`:
+/// computed feature-major into `scratch` first, where `gemm` runs its full-height kernel over
+/// the batch instead of a padded one over the few outputs.
+fn head_forward(
+    head: &Linear,
+    p: &[f32],
+    hid: MatRef<'_>,
+    scratch: &mut [f32],
+    out: &mut [f32],
+    par: Par,
+) {
+    let (batch, a) = (hid.rows(), head.out_dim());
+    let n = batch * a;
+    head.forward(
+        p,
+        hid,
+        MatMut::strided(&mut scratch[..n], batch, a, 1, batch),
+        par,
+    );
+    MatMut::new(&mut out[..n], batch, a).copy_from(MatRef::strided(
+        &scratch[..n],
+        batch,
+        a,
+        1,
+        batch,
+    ));
 }
 
 /// Encoder + MLP from `[motion, features, action]` to one value: a Q network.

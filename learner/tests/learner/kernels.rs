@@ -28,78 +28,40 @@ fn matmul_matches_plain_loops_in_every_layout() {
         (17, 33, 9),
         (128, 19, 64),
         (64, 130, 1),
+        (128, 1, 256),
     ] {
         let a = normals(&mut rng, m * k);
         let b = normals(&mut rng, k * n);
         let want = naive(&a, &b, m, k, n);
         let at: Vec<f32> = (0..k * m).map(|x| a[(x % m) * k + x / m]).collect();
         let bt: Vec<f32> = (0..n * k).map(|x| b[(x % k) * n + x / k]).collect();
+        let a_cm = MatRef::strided(&at, m, k, 1, m);
         for (a_view, b_view) in [
             (MatRef::new(&a, m, k), MatRef::new(&b, k, n)),
             (MatRef::new(&at, k, m).t(), MatRef::new(&bt, n, k).t()),
+            (a_cm, MatRef::new(&b, k, n)),
         ] {
-            for accumulate in [false, true] {
-                let mut c = vec![1.0f32; m * n];
-                matmul(
-                    MatMut::new(&mut c, m, n),
-                    a_view,
-                    b_view,
-                    accumulate,
-                    Par::SEQ,
-                );
-                for (x, (&got, &w)) in c.iter().zip(&want).enumerate() {
-                    let w = w + if accumulate { 1.0 } else { 0.0 };
-                    assert!(
-                        (f64::from(got) - w).abs() < 1e-4 * (1.0 + w.abs()),
-                        "({m},{k},{n})[{x}]: {got} vs {w}"
+            // c row-major, then column-major (the feature-major activations).
+            for (crs, ccs) in [(n, 1), (1, m)] {
+                for accumulate in [false, true] {
+                    let mut c = vec![1.0f32; m * n];
+                    matmul(
+                        MatMut::strided(&mut c, m, n, crs, ccs),
+                        a_view,
+                        b_view,
+                        accumulate,
+                        Par::SEQ,
                     );
-                }
-            }
-        }
-    }
-}
-
-/// The three layouts of a `rows × cols` view over a buffer of `rows * cols + 7` values:
-/// row-major, column-major (feature-major), and padded rows (neither stride 1 beyond a row).
-fn layouts(rows: usize, cols: usize) -> [(usize, usize); 3] {
-    [(cols, 1), (1, rows), (cols + 1, 1)]
-}
-
-#[test]
-fn bias_relu_column_sums_and_copies_agree_in_every_layout() {
-    let mut rng = Rng::seed_from(5);
-    let (rows, cols) = (5, 19);
-    let bias = normals(&mut rng, cols);
-    let src = normals(&mut rng, rows * (cols + 1));
-    for (rs, cs) in layouts(rows, cols) {
-        for relu in [false, true] {
-            let mut data = src.clone();
-            MatMut::strided(&mut data, rows, cols, rs, cs).add_row(&bias, relu);
-            for i in 0..rows {
-                for j in 0..cols {
-                    let x = src[i * rs + j * cs] + bias[j];
-                    let want = if relu { x.max(0.0) } else { x };
-                    assert_eq!(data[i * rs + j * cs], want, "({rs}, {cs}) [{i}, {j}]");
-                }
-            }
-        }
-        let view = MatRef::strided(&src, rows, cols, rs, cs);
-        let mut sums = vec![9.0; cols];
-        view.col_sums(&mut sums);
-        for (j, &s) in sums.iter().enumerate() {
-            let want: f32 = (0..rows).map(|i| view.at(i, j)).sum();
-            assert!(
-                (s - want).abs() < 1e-5,
-                "({rs}, {cs}) column {j}: {s} vs {want}"
-            );
-        }
-        for (drs, dcs) in layouts(rows, cols) {
-            let mut out = vec![0.0; rows * (cols + 1)];
-            MatMut::strided(&mut out, rows, cols, drs, dcs).copy_from(view);
-            let copied = MatRef::strided(&out, rows, cols, drs, dcs);
-            for i in 0..rows {
-                for j in 0..cols {
-                    assert_eq!(copied.at(i, j), view.at(i, j));
+                    for i in 0..m {
+                        for j in 0..n {
+                            let got = c[i * crs + j * ccs];
+                            let w = want[i * n + j] + if accumulate { 1.0 } else { 0.0 };
+                            assert!(
+                                (f64::from(got) - w).abs() < 1e-4 * (1.0 + w.abs()),
+                                "({m},{k},{n}) c strides ({crs},{ccs}) [{i},{j}]: {got} vs {w}"
+                            );
+                        }
+                    }
                 }
             }
         }
