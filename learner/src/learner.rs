@@ -125,8 +125,12 @@ fn check_grads(grads: &[f32], store: &ParamStore, update: u64) -> Result<(), Lea
     Err(LearnerError::NonFiniteGradient { parameter, update })
 }
 
-/// An error naming the first parameter of `store` holding a non-finite value.
-fn check_weights(store: &ParamStore, update: u64) -> Result<(), LearnerError> {
+/// An error naming the first parameter of `store` holding a non-finite value, unless the
+/// optimiser step that wrote them found them all `finite`.
+fn check_weights(finite: bool, store: &ParamStore, update: u64) -> Result<(), LearnerError> {
+    if finite {
+        return Ok(());
+    }
     match store.first_non_finite() {
         None => Ok(()),
         Some(name) => Err(LearnerError::NonFiniteWeight {
@@ -417,9 +421,10 @@ impl Learner {
         );
         check_grads(&self.critic_g, &self.critic_p, self.updates)?;
         let opt = Adam::with_lr(self.params.critic_lr);
-        self.critic_opt
+        let finite = self
+            .critic_opt
             .step(&opt, self.critic_p.data_mut(), &self.critic_g);
-        check_weights(&self.critic_p, self.updates)?;
+        check_weights(finite, &self.critic_p, self.updates)?;
         Ok((loss, q_mean / b as f64))
     }
 
@@ -516,9 +521,10 @@ impl Learner {
         );
         check_grads(&self.actor_g, &self.actor_p, self.updates)?;
         let opt = Adam::with_lr(self.params.actor_lr);
-        self.actor_opt
+        let finite = self
+            .actor_opt
             .step(&opt, self.actor_p.data_mut(), &self.actor_g);
-        check_weights(&self.actor_p, self.updates)?;
+        check_weights(finite, &self.actor_p, self.updates)?;
 
         // Temperature.
         let alpha_loss = if self.params.auto_entropy {
@@ -528,7 +534,12 @@ impl Learner {
             let grad = [-(shifted as f32)];
             let opt = Adam::with_lr(self.params.alpha_lr);
             let mut la = [self.log_alpha];
-            self.alpha_opt.step(&opt, &mut la, &grad);
+            if !self.alpha_opt.step(&opt, &mut la, &grad) {
+                return Err(LearnerError::NonFiniteWeight {
+                    parameter: "log_alpha".to_owned(),
+                    update: self.updates,
+                });
+            }
             self.log_alpha = la[0];
             Some(loss)
         } else {
@@ -672,9 +683,10 @@ impl Learner {
         );
         check_grads(&self.actor_g, &self.actor_p, self.updates - 1)?;
         let opt = Adam::with_lr(self.params.actor_lr);
-        self.actor_opt
+        let finite = self
+            .actor_opt
             .step(&opt, self.actor_p.data_mut(), &self.actor_g);
-        check_weights(&self.actor_p, self.updates - 1)?;
+        check_weights(finite, &self.actor_p, self.updates - 1)?;
         let rho = self.params.polyak as f32;
         simd::polyak(self.critic_target.data_mut(), self.critic_p.data(), rho);
         let target = self.actor_target.as_mut().expect("TD3 has a target actor");

@@ -56,11 +56,13 @@ impl AdamState {
 
     /// One step on `params` with gradients `grads`, as `torch.optim.Adam` does it:
     /// `m ← β1 m + (1-β1) g`, `v ← β2 v + (1-β2) g²`,
-    /// `p ← p - (lr / (1-β1^t)) · m / (√v / √(1-β2^t) + ε)`.
+    /// `p ← p - (lr / (1-β1^t)) · m / (√v / √(1-β2^t) + ε)`. Returns whether every updated
+    /// parameter is finite (checked in the same pass, so a caller need not read them again).
     ///
     /// # Panics
     /// If the lengths differ.
-    pub fn step(&mut self, opt: &Adam, params: &mut [f32], grads: &[f32]) {
+    #[must_use = "a non-finite parameter must stop training"]
+    pub fn step(&mut self, opt: &Adam, params: &mut [f32], grads: &[f32]) -> bool {
         assert!(
             params.len() == self.m.len() && grads.len() == self.m.len(),
             "Adam: parameter, gradient and state lengths differ"
@@ -77,6 +79,7 @@ impl AdamState {
         simd::vectorized(
             #[inline(always)]
             || {
+                let mut bad = 0u32;
                 for (((p, &g), m), v) in params
                     .iter_mut()
                     .zip(grads)
@@ -88,9 +91,12 @@ impl AdamState {
                     *m = mn;
                     *v = vn;
                     let denom = vn.sqrt().mul_add(inv_sqrt_bc2, eps);
-                    *p = simd::flush(*p - step * mn / denom);
+                    let pn = simd::flush(*p - step * mn / denom);
+                    *p = pn;
+                    bad |= u32::from(!pn.is_finite());
                 }
+                bad == 0
             },
-        );
+        )
     }
 }

@@ -11,7 +11,10 @@ fn adam_matches_torch_arithmetic_with_bias_correction() {
     let mut state = AdamState::new(3);
     let (mut m, mut v, mut q) = ([0.0f64; 3], [0.0f64; 3], p.map(f64::from));
     for (t, g) in grads.iter().enumerate() {
-        state.step(&opt, &mut p, g);
+        assert!(
+            state.step(&opt, &mut p, g),
+            "finite parameters reported non-finite"
+        );
         let t = t as i32 + 1;
         for j in 0..3 {
             let gj = f64::from(g[j]);
@@ -42,13 +45,27 @@ fn adam_flushes_subnormal_moments_and_weights_to_zero() {
         .copy_from_slice(&[1.18e-38, 1.5e-38, 1.3e-38, 1e-30]);
     let mut p = [1e-39f32, 0.5, -3e-39, 1.0];
     for _ in 0..200 {
-        state.step(&opt, &mut p, &[0.0; 4]);
+        assert!(state.step(&opt, &mut p, &[0.0; 4]));
         for x in state.m.iter().chain(&state.v).chain(&p) {
             assert!(!x.is_subnormal(), "subnormal {x:e} survived a step");
         }
     }
     assert_eq!(p[0], 0.0);
     assert_eq!(state.v[0], 0.0);
+}
+
+#[test]
+fn adam_reports_a_parameter_that_turned_non_finite() {
+    let opt = Adam::with_lr(1e-3);
+    let mut state = AdamState::new(40);
+    let mut p = [0.5f32; 40];
+    // One parameter non-finite (a step of at most lr cannot push a finite one past f32::MAX),
+    // past the first vector of 16 and short of the tail.
+    p[33] = f32::INFINITY;
+    assert!(!state.step(&opt, &mut p, &[1.0; 40]));
+    assert_eq!(p[33], f32::INFINITY);
+    let mut q = [0.5f32; 40];
+    assert!(state.step(&opt, &mut q, &[1.0; 40]));
 }
 
 #[test]
