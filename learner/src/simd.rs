@@ -72,6 +72,47 @@ pub fn tanh(x: f32) -> f32 {
     p / q
 }
 
+/// `e^x` to within about 2 ulp for `x` in [-87.3, 88.3] (clamped there: the result stays a
+/// normal float): Cephes' `expf`, `x = n ln 2 + r` with `|r| <= ln 2 / 2`, a degree-7
+/// polynomial in `r`, and `2^n` built in the exponent bits. Vectorises, where the library's
+/// `expf` is a call per value.
+#[inline(always)]
+#[allow(clippy::excessive_precision)] // Cephes' coefficients as published.
+pub fn exp(x: f32) -> f32 {
+    const LOG2E: f32 = std::f32::consts::LOG2_E;
+    const LN2_HI: f32 = 0.693_359_375;
+    const LN2_LO: f32 = -2.121_944_4e-4;
+    // Adding and subtracting 1.5·2^23 rounds to the nearest integer, in any vector width.
+    const ROUND: f32 = 12_582_912.0;
+    let x = x.clamp(-87.3, 88.3);
+    let n = x.mul_add(LOG2E, ROUND) - ROUND;
+    let r = n.mul_add(-LN2_LO, n.mul_add(-LN2_HI, x));
+    let mut p = r.mul_add(1.987_569_15e-4, 1.398_199_95e-3);
+    p = r.mul_add(p, 8.333_451_9e-3);
+    p = r.mul_add(p, 4.166_579_59e-2);
+    p = r.mul_add(p, 1.666_666_55e-1);
+    p = r.mul_add(p, 5.000_000_12e-1);
+    let e = (p * r).mul_add(r, r) + 1.0;
+    e * f32::from_bits(((n as i32 + 127) as u32) << 23)
+}
+
+/// `log(1 + e^x)`, the softplus, to within about 3e-7 relative: `max(x, 0) + log1p(e^-|x|)`,
+/// the logarithm as `2 atanh(s)` with `s = y / (2 + y) <= 1/3`, a series in `s²` to the 13th
+/// power (its remainder is under 1e-8).
+#[inline(always)]
+pub fn softplus(x: f32) -> f32 {
+    let y = exp(-x.abs());
+    let s = y / (2.0 + y);
+    let w = s * s;
+    let mut q = w.mul_add(1.0 / 13.0, 1.0 / 11.0);
+    q = w.mul_add(q, 1.0 / 9.0);
+    q = w.mul_add(q, 1.0 / 7.0);
+    q = w.mul_add(q, 1.0 / 5.0);
+    q = w.mul_add(q, 1.0 / 3.0);
+    q = w.mul_add(q, 1.0);
+    x.max(0.0) + 2.0 * s * q
+}
+
 /// The logistic function through [`tanh`], to within about 1e-7 absolute.
 #[inline(always)]
 pub fn sigmoid(x: f32) -> f32 {

@@ -10,6 +10,8 @@ pub const LOG_STD_MIN: f32 = -20.0;
 /// Upper clamp of `log σ`.
 pub const LOG_STD_MAX: f32 = 2.0;
 
+use crate::simd;
+
 const HALF_LOG_TAU: f32 = 0.918_938_5;
 const LN_2: f32 = std::f32::consts::LN_2;
 
@@ -29,10 +31,8 @@ pub struct SquashCache {
     action: Vec<f32>,
     /// Whether the raw `log σ` lay inside the clamp (where the clamp passes gradient).
     inside: Vec<bool>,
-}
-
-fn softplus(x: f32) -> f32 {
-    x.max(0.0) + (-x.abs()).exp().ln_1p()
+    /// Each action entry's term of the log-density, `[batch, dim]`.
+    terms: Vec<f32>,
 }
 
 impl TanhGaussian {
@@ -54,6 +54,7 @@ impl TanhGaussian {
             std_eps: vec![0.0; n],
             action: vec![0.0; n],
             inside: vec![false; n],
+            terms: vec![0.0; n],
         }
     }
 
@@ -74,22 +75,33 @@ impl TanhGaussian {
             "batch {batch} > cache {}",
             cache.batch
         );
-        for (b, logp) in logp.iter_mut().enumerate() {
-            let mut lp = 0.0f32;
-            for j in b * d..(b + 1) * d {
-                let raw = log_std[j];
-                cache.inside[j] = (LOG_STD_MIN..=LOG_STD_MAX).contains(&raw);
-                let ls = raw.clamp(LOG_STD_MIN, LOG_STD_MAX);
-                let se = ls.exp() * eps[j];
-                let u = mu[j] + se;
-                let a = u.tanh();
-                cache.std_eps[j] = se;
-                cache.action[j] = a;
-                action[j] = a;
-                lp += -0.5 * eps[j] * eps[j] - ls - HALF_LOG_TAU;
-                lp -= 2.0 * (LN_2 - u - softplus(-2.0 * u));
-            }
-            *logp = lp;
+        let n = batch * d;
+        let (mu, log_std, eps) = (&mu[..n], &log_std[..n], &eps[..n]);
+        let (std_eps, squashed) = (&mut cache.std_eps[..n], &mut cache.action[..n]);
+        let (inside, terms) = (&mut cache.inside[..n], &mut cache.terms[..n]);
+        let action = &mut action[..n];
+        // One pass over every entry, vectorised (the rational tanh and the polynomial exp and
+        // softplus of `simd`), then the per-row sums.
+        simd::vectorized(
+            #[inline(always)]
+            || {
+                for j in 0..n {
+                    let raw = log_std[j];
+                    inside[j] = (LOG_STD_MIN..=LOG_STD_MAX).contains(&raw);
+                    let ls = raw.clamp(LOG_STD_MIN, LOG_STD_MAX);
+                    let se = simd::exp(ls) * eps[j];
+                    let u = mu[j] + se;
+                    let a = simd::tanh(u);
+                    std_eps[j] = se;
+                    squashed[j] = a;
+                    action[j] = a;
+                    terms[j] = (-0.5 * eps[j]).mul_add(eps[j], -ls - HALF_LOG_TAU)
+                        - 2.0 * (LN_2 - u - simd::softplus(-2.0 * u));
+                }
+            },
+        );
+        for (lp, row) in logp.iter_mut().zip(terms.chunks_exact(d)) {
+            *lp = row.iter().sum();
         }
     }
 

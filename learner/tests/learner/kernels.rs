@@ -131,6 +131,28 @@ fn fast_tanh_and_sigmoid_are_accurate() {
 }
 
 #[test]
+fn fast_exp_and_softplus_are_accurate() {
+    let (mut exp_worst, mut sp_worst) = (0.0f64, 0.0f64);
+    for i in -90_000..=90_000 {
+        let x = i as f32 * 1e-3;
+        let xd = f64::from(x);
+        if (-87.3..=88.3).contains(&xd) {
+            let e = f64::from(simd::exp(x));
+            exp_worst = exp_worst.max((e - xd.exp()).abs() / xd.exp());
+        }
+        let sp = f64::from(simd::softplus(x));
+        let want = xd.max(0.0) + (-xd.abs()).exp().ln_1p();
+        sp_worst = sp_worst.max((sp - want).abs() / want.max(1e-30));
+    }
+    assert!(exp_worst < 5e-7, "exp relative error {exp_worst:.2e}");
+    assert!(sp_worst < 1e-6, "softplus relative error {sp_worst:.2e}");
+    // Clamped at the ends: finite, normal, never zero or infinite.
+    assert!(simd::exp(-1000.0).is_normal() && simd::exp(1000.0).is_finite());
+    let floor = simd::softplus(-1000.0);
+    assert!(floor > 0.0 && (f64::from(floor) / (-87.3f64).exp() - 1.0).abs() < 1e-5);
+}
+
+#[test]
 fn xoshiro_gives_the_reference_outputs() {
     // xoshiro256++ from state {1, 2, 3, 4}: the reference implementation's first outputs.
     let mut r = Rng::from_state([1, 2, 3, 4]).unwrap();
