@@ -41,10 +41,13 @@
 //!
 //! One SAC update with the LSTM encoder at the paper's shapes (motion 37, force history 25 × 3,
 //! action 9, LSTM 16/3, actor and critics 256-256, batch 128) is about 0.42 GFLOP. On one core
-//! of the development machine (release build) it runs at 160-175 updates/s, 2.5-3.2× PyTorch
-//! 2.15 on the identical update in the same run (54-64 updates/s; [`bench::compare`]). TD3 runs
-//! at about 230, SAC without the LSTM at about 300. About 40% of the LSTM update is the LSTM
-//! (8 forward and 3 backward passes of 25 steps), 45% the MLP products. With
+//! of the development machine (release build, `lac bench learner`) it runs at 156-162
+//! updates/s, 3.3-3.6× PyTorch 2.15 on the identical update in the same run (47 updates/s;
+//! [`bench::compare`]); over a 10-step history, the learner issue's shape, at 246-257
+//! updates/s, 3.5× PyTorch. The MLPs keep their activations feature-major (see
+//! [`layers::Mlp`]), which spared `gemm` packing every weight matrix on every forward (+5 %).
+//! With a 10-step history about 53 % of an update is `gemm`'s kernel at 140-180 GFLOP/s, 20 %
+//! the LSTM (8 forward and 3 backward passes), 7 % packing, 4 % Adam.
 //! [`LearnerParams::threads`] ≥ 2 the two critics run side by side: no gain at batch 128 on the
 //! shared two-core machine, 1.3× at batch 512.
 //!
