@@ -64,7 +64,7 @@ pub struct LstmCache {
     /// Gradients flowing back into `h` and `c`, `[H][B]` each.
     dh: Vec<f32>,
     dc: Vec<f32>,
-    /// Gradient of `[W_ih | W_hh]`.
+    /// Gradient of `[W_ih | W_hh]`, column-major.
     dw: Vec<f32>,
 }
 
@@ -282,21 +282,29 @@ impl Lstm {
                 simd::affine_cols_major(&mut cache.dh, n, &cache.w_hh_t, da, n, None, h, h4, n);
             }
         }
-        // dW = Σ_t da_t z_tᵀ, `[4H, B] · [B, I + H]` per step.
+        // dW = Σ_t da_t z_tᵀ, `[4H, B] · [B, I + H]` per step, into a column-major `dw`: `gemm`
+        // then runs its kernel down the 4H = 64 rows, where row-major it ran down the 19
+        // columns padded to 32.
         for t in 0..t_n {
             matmul(
-                MatMut::new(&mut cache.dw, h4, k),
+                MatMut::strided(&mut cache.dw, h4, k, 1, h4),
                 MatRef::new(&cache.da[t * 4 * hn..(t + 1) * 4 * hn], h4, n),
                 MatRef::new(&cache.z[t * kn..(t + 1) * kn], k, n).t(),
                 t > 0,
                 par,
             );
         }
-        let (g_ih, g_hh) = (self.w_ih, self.w_hh);
+        let g_ih = self.w_ih.of_mut(g);
         for r in 0..h4 {
-            let row = &cache.dw[r * k..(r + 1) * k];
-            g_ih.of_mut(g)[r * i_n..(r + 1) * i_n].copy_from_slice(&row[..i_n]);
-            g_hh.of_mut(g)[r * h..(r + 1) * h].copy_from_slice(&row[i_n..]);
+            for c in 0..i_n {
+                g_ih[r * i_n + c] = cache.dw[c * h4 + r];
+            }
+        }
+        let g_hh = self.w_hh.of_mut(g);
+        for r in 0..h4 {
+            for c in 0..h {
+                g_hh[r * h + c] = cache.dw[(i_n + c) * h4 + r];
+            }
         }
         let db = self.b_ih.of_mut(g);
         for (r, d) in db.iter_mut().enumerate() {
