@@ -144,6 +144,9 @@ impl Mlp {
     /// Backward from the output gradient `dout: [batch, out]` of the last
     /// [`forward`](Self::forward) on `x`: parameter gradients into `g` if `grads` says so, and
     /// the gradient of input columns `first..first + dx.cols()` into `dx` if given.
+    ///
+    /// # Panics
+    /// If `x` has another number of rows than the last forward's input.
     #[allow(clippy::too_many_arguments)]
     pub fn backward(
         &self,
