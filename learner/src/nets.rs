@@ -321,7 +321,7 @@ impl Actor {
         let n = batch * a;
         let hidden = self.trunk.out_dim();
         // Feature-major, as the trunk keeps its activations.
-        let dhid = MatMut::strided(&mut cache.dhid[..batch * hidden], batch, hidden, 1, batch);
+        let mut dhid = MatMut::strided(&mut cache.dhid[..batch * hidden], batch, hidden, 1, batch);
         if cache.sampled {
             let dlogp = dlogp.expect("a sampled forward's backward needs dlogp");
             self.head.backward(
@@ -339,7 +339,6 @@ impl Actor {
         let dmu = MatRef::new(&cache.dmu[..n], batch, a);
         let dls = MatRef::new(&cache.dls[..n], batch, a);
         self.mu.backward_params(g, hid, dmu, par);
-        let mut dhid = dhid;
         self.mu.backward_input(p, dmu, 0, dhid.rb_mut(), false, par);
         if let Some(log_std) = &self.log_std {
             log_std.backward_params(g, hid, dls, par);

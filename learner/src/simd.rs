@@ -126,18 +126,6 @@ pub fn flush(x: f32) -> f32 {
     if x.abs() < f32::MIN_POSITIVE { 0.0 } else { x }
 }
 
-/// ReLU in place.
-pub fn relu(y: &mut [f32]) {
-    vectorized(
-        #[inline(always)]
-        || {
-            for v in y.iter_mut() {
-                *v = v.max(0.0);
-            }
-        },
-    );
-}
-
 /// Backward of ReLU in place: `dy` is zeroed where the output `y` was not positive.
 pub fn relu_backward(dy: &mut [f32], y: &[f32]) {
     vectorized(
@@ -285,13 +273,6 @@ fn cm_tile<const R: usize, const NB: usize>(
             .try_into()
             .expect("an NB-wide block");
         *o = *row;
-    }
-}
-
-/// Writes `bias` into each of the first `rows` rows of the row-major `out` (row length `bias.len()`).
-pub fn broadcast_rows(out: &mut [f32], bias: &[f32], rows: usize) {
-    for row in out.chunks_exact_mut(bias.len()).take(rows) {
-        row.copy_from_slice(bias);
     }
 }
 

@@ -294,18 +294,9 @@ impl Lstm {
                 par,
             );
         }
-        let g_ih = self.w_ih.of_mut(g);
-        for r in 0..h4 {
-            for c in 0..i_n {
-                g_ih[r * i_n + c] = cache.dw[c * h4 + r];
-            }
-        }
-        let g_hh = self.w_hh.of_mut(g);
-        for r in 0..h4 {
-            for c in 0..h {
-                g_hh[r * h + c] = cache.dw[(i_n + c) * h4 + r];
-            }
-        }
+        let dw = MatRef::strided(&cache.dw, h4, k, 1, h4);
+        MatMut::new(self.w_ih.of_mut(g), h4, i_n).copy_from(dw.cols_range(0, i_n));
+        MatMut::new(self.w_hh.of_mut(g), h4, h).copy_from(dw.cols_range(i_n, h));
         let db = self.b_ih.of_mut(g);
         for (r, d) in db.iter_mut().enumerate() {
             *d = (0..t_n)
