@@ -42,7 +42,7 @@
 //! One SAC update with the LSTM encoder at the paper's shapes (motion 37, force history 25 × 3,
 //! action 9, LSTM 16/3, actor and critics 256-256, batch 128) is about 0.42 GFLOP. On one core
 //! of the development machine (release build, `lac bench learner`) it runs at 156-162
-//! updates/s, 3.3-3.6× PyTorch 2.15 on the identical update in the same run (47 updates/s;
+//! updates/s, 3.25-3.56× PyTorch 2.15 on the identical update in the same run (47 updates/s;
 //! [`bench::compare`]); over a 10-step history, the learner issue's shape, at 244-257
 //! updates/s, 3.5× PyTorch. The MLPs keep their activations feature-major (see
 //! [`layers::Mlp`]), which spared `gemm` packing every weight matrix on every forward (+5 %).
