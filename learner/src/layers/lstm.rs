@@ -213,10 +213,12 @@ impl Lstm {
         }
         // Inputs into rows 0..I of each step's z, the zero state into rows I.. of step 0.
         let (kn, hn) = (k * n, h * n);
-        for b in 0..n {
-            for t in 0..t_n {
-                for ch in 0..i_n {
-                    cache.z[t * kn + ch * n + b] = xs[(b * t_n + t) * i_n + ch];
+        let xs = &xs[..n * t_n * i_n];
+        for t in 0..t_n {
+            for ch in 0..i_n {
+                let src = xs[t * i_n + ch..].iter().step_by(t_n * i_n);
+                for (d, &x) in cache.z[t * kn + ch * n..][..n].iter_mut().zip(src) {
+                    *d = x;
                 }
             }
         }
