@@ -5,10 +5,11 @@
 //! arms' newest [`RobotState`]s:
 //!
 //! 1. **Measure.** Joints and joint speeds from `actual_q` and `actual_qd`; each arm's wrench on
-//!    the object from its `actual_TCP_force` ([`frames::wrist_wrench`]); the object's pose from
-//!    both arms' kinematics (the closed chain), and the environment's wrench on it, `F_env`,
-//!    from the two wrist wrenches and the object model (paper Eq. 2, solved for `F_L`,
-//!    quasi-statically: the desired trajectory is piecewise linear, as in the controller).
+//!    the object from its `actual_TCP_force` ([`frames::wrist_wrench`]); both brought to the
+//!    same instant (below); the object's pose from both arms' kinematics (the closed chain), and
+//!    the environment's wrench on it, `F_env`, from the two wrist wrenches and the object model
+//!    (paper Eq. 2, solved for `F_L`, quasi-statically: the desired trajectory is piecewise
+//!    linear, as in the controller).
 //! 2. **Policy**, every `substeps` cycles (20 Hz): the running policy's mean action on the same
 //!    observation the simulation builds ([`controller::insertion`]), the depth measured from the
 //!    kinematics against the nominal hole; the staged planner target; `set_action`.
@@ -17,6 +18,20 @@
 //!    residual, the internal force); the [`Supervisor`] gates the targets (a hold or a stop,
 //!    with its reason), and a hot-swapped policy, if one was offered, takes over between two
 //!    cycles ([`ActivePolicy::swap_if_offered`]).
+//!
+//! # Two controllers, two instants
+//! The two arms' controllers are not synchronised: each samples its arm on its own 2 ms clock,
+//! and a cycle gets one state that arrived just now and one up to a period older. `F_env` is the
+//! sum of the two wrist wrenches, where the arms' internal squeeze cancels only if both are
+//! read at the same instant: read a period apart, the squeeze's oscillation after a contact
+//! (about 20 Hz, 10 N at each wrist on the emulated arms) leaked into `F_env` as a force of
+//! 5-10 N that no contact made, and `F_max` tripped on it. So each wrist wrench is carried
+//! forward by its state's age (at most one period) to the cycle's instant, along its change
+//! since that arm's previous reading over the controller time between the two (`timestamp`).
+//! The joints are not: carried along `actual_qd` as well, the emulated trials did worse (14.6
+//! successes of 20 against 16.0, 6 runs each), and a period's skew moves the object's pose
+//! from the kinematics by about 0.1 mm. The simulation measures both arms at once and needs
+//! none of this.
 //!
 //! Nothing here does IO, reads a clock or allocates after construction: time arrives as the
 //! states' ages, and the caller ([`crate::run`]) moves bytes.
@@ -185,6 +200,8 @@ pub struct ControlLoop<'p> {
     policy: &'p mut ActivePolicy,
     measured: Measured,
     qd: [Joints; 2],
+    /// Each arm's previous wrist reading, unaligned, with its controller timestamp, s.
+    last_wrist: [Option<(f64, Wrench)>; 2],
     object: Isometry3<f64>,
     residual: f64,
     depth: f64,
@@ -269,6 +286,7 @@ impl<'p> ControlLoop<'p> {
                 env: Wrench::zero(),
             },
             qd: [Joints::zeros(); 2],
+            last_wrist: [None; 2],
             object,
             residual: 0.0,
             depth: 0.0,
@@ -293,7 +311,7 @@ impl<'p> ControlLoop<'p> {
             episode_return: 0.0,
             p,
         };
-        this.measure(states);
+        this.measure(states, [0.0; 2]);
         // As in the simulation, the window fills from the first cycle on.
         this.force_window.clear();
         // The first observation repeats the first reading, as a reset's does.
@@ -304,11 +322,27 @@ impl<'p> ControlLoop<'p> {
         Ok(this)
     }
 
-    fn measure(&mut self, states: &[RobotState; 2]) {
+    /// Both arms' states, their wrenches carried forward by the states' ages (see the module
+    /// docs).
+    fn measure(&mut self, states: &[RobotState; 2], state_age: [f64; 2]) {
         for (arm, s) in states.iter().enumerate() {
+            // Older than a period, a state is stale, and the supervisor's to judge.
+            let age = state_age[arm].clamp(0.0, self.p.control.dt);
             self.measured.q[arm] = Joints::from_row_slice(&s.actual_q);
             self.qd[arm] = Joints::from_row_slice(&s.actual_qd);
-            self.measured.wrist[arm] = frames::wrist_wrench(&self.bases[arm], &s.actual_tcp_force);
+            let wrist = frames::wrist_wrench(&self.bases[arm], &s.actual_tcp_force);
+            self.measured.wrist[arm] = match self.last_wrist[arm] {
+                Some((t, last)) if s.timestamp > t => {
+                    let k = age / (s.timestamp - t);
+                    let change = wrist - last;
+                    Wrench::new(
+                        wrist.force + change.force * k,
+                        wrist.torque + change.torque * k,
+                    )
+                }
+                _ => wrist,
+            };
+            self.last_wrist[arm] = Some((s.timestamp, wrist));
         }
         let estimate = self.p.chain.object_from_joints(&self.measured.q);
         self.object = estimate.pose;
@@ -416,7 +450,7 @@ impl<'p> ControlLoop<'p> {
     ) -> Result<CycleRecord, ControlLoopError> {
         checked(states)?;
         let swapped = self.policy.swap_if_offered();
-        self.measure(states);
+        self.measure(states, state_age);
         let n = self.p.control.substeps;
         let f = self.measured.env.force;
         self.max_force = self.max_force.max(f.norm());
