@@ -333,7 +333,9 @@ impl<'p> ControlLoop<'p> {
             let wrist = frames::wrist_wrench(&self.bases[arm], &s.actual_tcp_force);
             self.measured.wrist[arm] = match self.last_wrist[arm] {
                 Some((t, last)) if s.timestamp > t => {
-                    let k = age / (s.timestamp - t);
+                    // No further than the last change reaches: a controller whose clock
+                    // stepped by less than a period must not scale it up.
+                    let k = (age / (s.timestamp - t)).min(1.0);
                     let change = wrist - last;
                     Wrench::new(
                         wrist.force + change.force * k,
