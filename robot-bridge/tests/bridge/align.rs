@@ -2,9 +2,8 @@
 //! a squeeze read from two unsynchronised controllers cancels in `F_env` as it does when both
 //! are read at once.
 
-use actor::env::{EnvParams, Scenario};
-use controller::task::Env;
-use learner::{Learner, LearnerParams, Policy};
+use crate::support::{fresh_policy, shipped_env};
+use learner::Policy;
 use nalgebra::{UnitQuaternion, Vector3};
 use robot_bridge::client::RobotState;
 use robot_bridge::control::{ControlLoop, ControlParams, CycleRecord};
@@ -22,15 +21,8 @@ struct Setup {
 }
 
 fn setup() -> Setup {
-    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/lac.toml");
-    let cfg = lac_wire::config::load(path.as_ref()).expect("the shipped config loads");
-    let env = EnvParams::from_config(&cfg, Scenario::NOMINAL);
-    let spaces = actor::env::PegInHoleEnv::new(env.clone()).spaces();
-    let learner_params = LearnerParams {
-        replay_capacity: 1,
-        ..LearnerParams::from_config(&cfg.sac)
-    };
-    let policy = Policy::from_learner(&Learner::new(&learner_params, spaces, 1).unwrap());
+    let env = shipped_env();
+    let policy = fresh_policy(&env, 1);
     let params = ControlParams::from_env(&env, &env.target_center, 0.0, 0.05, false);
     let bases = params.chain.arms.map(|arm| ur_base(&arm.base).rotation);
     let q = env.scene.layout.joints_for(&env.start_pose()).unwrap();
@@ -149,4 +141,27 @@ fn a_state_older_than_a_period_is_carried_forward_one_period_only() {
     );
     let off = (records[1].wrist[0].force - simultaneous[1].wrist[0].force).norm();
     assert!(off < 1e-9, "extrapolated {off} N past one period");
+}
+
+#[test]
+fn a_clock_step_shorter_than_the_age_does_not_scale_the_change_up() {
+    let s = setup();
+    let dt = s.params.control.dt;
+    let ramp = |k: f64| s.rest + Vector3::y() * k;
+    // Arm 0's clock moved half a period while its state is a whole period old: the change is
+    // carried forward once, not twice.
+    let samples = [
+        ([dt, dt], [ramp(1.0), s.rest], [0.0, 0.0]),
+        ([1.5 * dt, 2.0 * dt], [ramp(2.0), s.rest], [dt, 0.0]),
+    ];
+    let records = run(&s, &samples);
+    let simultaneous = run(
+        &s,
+        &[samples[0], ([3.0 * dt; 2], [ramp(3.0), s.rest], [0.0; 2])],
+    );
+    let off = (records[1].wrist[0].force - simultaneous[1].wrist[0].force).norm();
+    assert!(
+        off < 1e-9,
+        "the change was scaled by more than one: {off} N off"
+    );
 }

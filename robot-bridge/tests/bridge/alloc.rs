@@ -3,9 +3,7 @@
 //! per thread, so other tests running in parallel do not disturb the count.
 #![allow(unsafe_code)]
 
-use actor::env::{EnvParams, PegInHoleEnv, Scenario};
-use controller::task::Env;
-use learner::{Learner, LearnerParams, Policy};
+use crate::support::{fresh_policy, shipped_env};
 use robot_bridge::client::RobotState;
 use robot_bridge::control::{ControlLoop, ControlParams};
 use robot_bridge::hotswap::swap_channel;
@@ -46,15 +44,8 @@ fn allocations() -> u64 {
 
 #[test]
 fn control_cycles_with_policy_steps_and_a_swap_do_not_allocate() {
-    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/lac.toml");
-    let cfg = lac_wire::config::load(path.as_ref()).expect("the shipped config loads");
-    let env = EnvParams::from_config(&cfg, Scenario::NOMINAL);
-    let spaces = PegInHoleEnv::new(env.clone()).spaces();
-    let params = LearnerParams {
-        replay_capacity: 1,
-        ..LearnerParams::from_config(&cfg.sac)
-    };
-    let policy = |seed| Policy::from_learner(&Learner::new(&params, spaces, seed).unwrap());
+    let env = shipped_env();
+    let policy = |seed| fresh_policy(&env, seed);
     let (mut swapper, mut active) = swap_channel(policy(1), 1);
     let control = ControlParams::from_env(&env, &env.target_center, 0.0, 0.05, false);
     // Both arms holding the peg at the start pose, each sensor reading half its weight down

@@ -7,11 +7,11 @@
 //! an emulator shut down mid-episode stops the bridge with the arm's error, and the other
 //! controller's watchdog stops its program.
 
-use actor::env::{EnvParams, Scenario};
-use controller::task::{Env, Outcome};
+use crate::support::{fresh_policy, shipped_env};
+use actor::env::EnvParams;
+use controller::task::Outcome;
 use lac_wire::signing::SigningKey;
 use learner::service::weights_message;
-use learner::{Learner, LearnerParams, Policy};
 use robot_bridge::client::ClientConfig;
 use robot_bridge::control::{ControlParams, CycleRecord};
 use robot_bridge::emulator::coupled::{CoupledPair, CoupledView};
@@ -23,27 +23,6 @@ use robot_bridge::safety::Decision;
 use std::net::Ipv4Addr;
 use std::sync::mpsc;
 use std::time::Duration;
-
-fn env_params() -> EnvParams {
-    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/lac.toml");
-    let cfg = lac_wire::config::load(path.as_ref()).expect("the shipped config loads");
-    EnvParams::from_config(&cfg, Scenario::NOMINAL)
-}
-
-fn learner_params() -> LearnerParams {
-    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/lac.toml");
-    let cfg = lac_wire::config::load(path.as_ref()).expect("the shipped config loads");
-    LearnerParams {
-        replay_capacity: 1000,
-        ..LearnerParams::from_config(&cfg.sac)
-    }
-}
-
-/// A freshly initialised policy of the shipped config's shapes.
-fn policy(env: &EnvParams, seed: u64) -> Policy {
-    let spaces = actor::env::PegInHoleEnv::new(env.clone()).spaces();
-    Policy::from_learner(&Learner::new(&learner_params(), spaces, seed).expect("learner"))
-}
 
 /// Both controllers over one scene, powered up through their dashboards, and the bridge's links.
 struct Rig {
@@ -102,9 +81,9 @@ fn control_params(env: &EnvParams) -> ControlParams {
 
 #[test]
 fn a_fresh_policy_on_the_planner_inserts_the_peg_through_both_emulated_arms() {
-    let env = env_params();
+    let env = shipped_env();
     let mut rig = rig(&env);
-    let (_swapper, mut active) = swap_channel(policy(&env, 1), 1);
+    let (_swapper, mut active) = swap_channel(fresh_policy(&env, 1), 1);
     let view = &rig.view;
     // |estimate - exact| per cycle where the exact force is steady: the scene
     // steps on between a state package and this read, and a changing force would measure that
@@ -164,13 +143,13 @@ fn a_fresh_policy_on_the_planner_inserts_the_peg_through_both_emulated_arms() {
 
 #[test]
 fn a_policy_swapped_in_mid_episode_takes_over_and_bad_ones_are_refused() {
-    let env = env_params();
+    let env = shipped_env();
     let mut rig = rig(&env);
-    let running = policy(&env, 1);
+    let running = fresh_policy(&env, 1);
     let key = SigningKey::from_bytes(&[9; 32]);
     let mut check = WeightsCheck::new(&running, 1, key.verifying_key());
     let (mut swapper, mut active) = swap_channel(running, 1);
-    let newer = policy(&env, 2);
+    let newer = fresh_policy(&env, 2);
     let good = weights_message(&newer, 2, 2, Some(&key)).unwrap();
     let unsigned = weights_message(&newer, 3, 3, None).unwrap();
     let other_key = weights_message(&newer, 3, 3, Some(&SigningKey::from_bytes(&[1; 32]))).unwrap();
@@ -224,9 +203,9 @@ fn a_policy_swapped_in_mid_episode_takes_over_and_bad_ones_are_refused() {
 
 #[test]
 fn an_emulator_gone_mid_episode_stops_the_bridge_and_the_other_arm_stops() {
-    let env = env_params();
+    let env = shipped_env();
     let mut rig = rig(&env);
-    let (_swapper, mut active) = swap_channel(policy(&env, 1), 1);
+    let (_swapper, mut active) = swap_channel(fresh_policy(&env, 1), 1);
     let (at_cycle, kill) = mpsc::channel::<()>();
     let second = rig.emulators.pop().unwrap();
     // Shut down at cycle 200; if the episode ends before (a failure the match below names),
@@ -271,9 +250,9 @@ fn an_emulator_gone_mid_episode_stops_the_bridge_and_the_other_arm_stops() {
 
 #[test]
 fn a_dry_run_computes_every_cycle_and_commands_nothing() {
-    let env = env_params();
+    let env = shipped_env();
     let mut rig = rig(&env);
-    let (_swapper, mut active) = swap_channel(policy(&env, 1), 1);
+    let (_swapper, mut active) = swap_channel(fresh_policy(&env, 1), 1);
     let params = ControlParams::from_env(&env, &env.target_center, 0.0, 0.05, true);
     let start = rig.view.peg_pose();
     let mut decisions = Vec::new();

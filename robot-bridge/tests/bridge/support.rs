@@ -1,5 +1,9 @@
-//! Shared helpers: emulators on free loopback ports, a dashboard line client, the servo program.
+//! Shared helpers: the shipped config's task and a fresh policy for it, emulators on free
+//! loopback ports, a dashboard line client, the servo program.
 
+use actor::env::{EnvParams, PegInHoleEnv, Scenario};
+use controller::task::Env;
+use learner::{Learner, LearnerParams, Policy};
 use robot_bridge::emulator::{Emulator, EmulatorConfig};
 use std::net::{Ipv4Addr, SocketAddr};
 use std::time::Duration;
@@ -14,6 +18,26 @@ pub const SERVO_PROGRAM: &str = r#"def lac_servo():
   end
 end
 "#;
+
+/// The shipped config's nominal task.
+pub fn shipped_env() -> EnvParams {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/lac.toml");
+    let cfg = lac_wire::config::load(path.as_ref()).expect("the shipped config loads");
+    EnvParams::from_config(&cfg, Scenario::NOMINAL)
+}
+
+/// A freshly initialised policy of the shipped config's shapes for `env`: its mean action is a
+/// small residual on the planner.
+pub fn fresh_policy(env: &EnvParams, seed: u64) -> Policy {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/lac.toml");
+    let cfg = lac_wire::config::load(path.as_ref()).expect("the shipped config loads");
+    let params = LearnerParams {
+        replay_capacity: 1,
+        ..LearnerParams::from_config(&cfg.sac)
+    };
+    let spaces = PegInHoleEnv::new(env.clone()).spaces();
+    Policy::from_learner(&Learner::new(&params, spaces, seed).expect("learner"))
+}
 
 pub fn config() -> EmulatorConfig {
     EmulatorConfig::on_loopback(Ipv4Addr::LOCALHOST)
