@@ -43,8 +43,9 @@
 //! action 9, LSTM 16/3, actor and critics 256-256, batch 128) is about 0.42 GFLOP. On one core
 //! of the development machine (release build, `lac bench learner`) it runs at 156-162
 //! updates/s, 3.25-3.56× PyTorch 2.15 on the identical update in the same run (47 updates/s;
-//! [`bench::compare`]); over a 10-step history, the learner issue's shape, at 244-257
-//! updates/s, 3.5× PyTorch. The MLPs keep their activations feature-major (see
+//! [`bench::compare`]); over a 10-step history, the learner issue's shape, at 197-268
+//! updates/s over 12 runs on two days, 3.3-4.1× PyTorch in the same run (49-80 updates/s: the
+//! shared machine's speed moves both). The MLPs keep their activations feature-major (see
 //! [`layers::Mlp`]), which spared `gemm` packing every weight matrix on every forward (+5 %).
 //! With a 10-step history about 53 % of an update is `gemm`'s kernel at 140-180 GFLOP/s, 20 %
 //! the LSTM (8 forward and 3 backward passes), 7 % packing, 4 % Adam.
