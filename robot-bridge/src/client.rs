@@ -15,6 +15,7 @@ use crate::rtde::{
 use std::collections::VecDeque;
 use std::io::{self, Write};
 use std::net::{SocketAddr, TcpStream};
+use std::os::fd::{AsFd, BorrowedFd};
 use std::time::Duration;
 use thiserror::Error;
 
@@ -377,9 +378,65 @@ impl RtdeClient {
         }
     }
 
+    /// The newest data package already received, without waiting: `None` if no whole one has
+    /// arrived since the last receive. A control loop that fell behind by a package (or started
+    /// behind) acts on the controller's latest state rather than on a queue of old ones. Returns
+    /// the recipe id and how many older packages were skipped.
+    ///
+    /// # Errors
+    /// As [`RtdeClient::receive_into`]; also the socket refusing to switch between blocking and
+    /// non-blocking reads.
+    pub fn try_receive_latest_into(
+        &mut self,
+        values: &mut Vec<Value>,
+    ) -> Result<Option<(u8, usize)>, ClientError> {
+        let socket = self.reader.get_ref();
+        socket.set_nonblocking(true).map_err(ClientError::Io)?;
+        let mut newest = None;
+        let mut count = 0;
+        let drained = loop {
+            match self.receive_into(values) {
+                Ok(id) => {
+                    newest = Some(id);
+                    count += 1;
+                }
+                Err(ClientError::Timeout { .. }) => break Ok(()),
+                Err(e) => break Err(e),
+            }
+        };
+        self.reader
+            .get_ref()
+            .set_nonblocking(false)
+            .map_err(ClientError::Io)?;
+        drained?;
+        Ok(newest.map(|id| (id, count - 1)))
+    }
+
+    /// As [`RtdeClient::receive_into`], then on to the newest data package already received (see
+    /// [`RtdeClient::try_receive_latest_into`]). Returns the recipe id and how many older
+    /// packages were skipped.
+    ///
+    /// # Errors
+    /// As [`RtdeClient::try_receive_latest_into`].
+    pub fn receive_latest_into(
+        &mut self,
+        values: &mut Vec<Value>,
+    ) -> Result<(u8, usize), ClientError> {
+        let first = self.receive_into(values)?;
+        Ok(match self.try_receive_latest_into(values)? {
+            Some((id, skipped)) => (id, skipped + 1),
+            None => (first, 0),
+        })
+    }
+
     /// Text messages received so far, oldest first.
     pub fn take_text_messages(&mut self) -> Vec<TextMessage> {
         self.texts.drain(..).collect()
+    }
+
+    /// The timeouts the client was connected with.
+    pub fn config(&self) -> &ClientConfig {
+        &self.config
     }
 
     /// The output recipe, once set up.
@@ -447,6 +504,14 @@ impl RtdeClient {
                 other => return Err(unexpected(want, &other)),
             }
         }
+    }
+}
+
+/// The connection's socket, to wait on with `poll(2)` beside other links. Readable means bytes
+/// arrived, not necessarily a whole package: [`RtdeClient::try_receive_latest_into`] says.
+impl AsFd for RtdeClient {
+    fn as_fd(&self) -> BorrowedFd<'_> {
+        self.reader.get_ref().as_fd()
     }
 }
 

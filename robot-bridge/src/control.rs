@@ -21,13 +21,14 @@
 //!
 //! # Two controllers, two instants
 //! The two arms' controllers are not synchronised: each samples its arm on its own 2 ms clock,
-//! and a cycle gets one state that arrived just now and one up to a period older. `F_env` is the
+//! and a cycle gets one state that arrived just now and one up to a period older (or, when its
+//! controller sent nothing new that period, the same state again, older still). `F_env` is the
 //! sum of the two wrist wrenches, where the arms' internal squeeze cancels only if both are
 //! read at the same instant: read a period apart, the squeeze's oscillation after a contact
 //! (about 20 Hz, 10 N at each wrist on the emulated arms) leaked into `F_env` as a force of
 //! 5-10 N that no contact made, and `F_max` tripped on it. So each wrist wrench is carried
 //! forward by its state's age (at most one period) to the cycle's instant, along its change
-//! since that arm's previous reading over the controller time between the two (`timestamp`).
+//! between that arm's last two readings over the controller time between them (`timestamp`).
 //! The joints are not: carried along `actual_qd` as well, the emulated trials did worse (14.6
 //! successes of 20 against 16.0, 6 runs each), and a period's skew moves the object's pose
 //! from the kinematics by about 0.1 mm. The simulation measures both arms at once and needs
@@ -200,8 +201,8 @@ pub struct ControlLoop<'p> {
     policy: &'p mut ActivePolicy,
     measured: Measured,
     qd: [Joints; 2],
-    /// Each arm's previous wrist reading, unaligned, with its controller timestamp, s.
-    last_wrist: [Option<(f64, Wrench)>; 2],
+    /// Each arm's last two wrist readings, unaligned, with their controller timestamps.
+    wrists: [WristTrack; 2],
     object: Isometry3<f64>,
     residual: f64,
     depth: f64,
@@ -256,6 +257,45 @@ fn checked(states: &[RobotState; 2]) -> Result<(), ControlLoopError> {
     Ok(())
 }
 
+/// One arm's last two distinct wrist readings, each with its controller `timestamp`, s: the
+/// change a reading is carried forward along.
+#[derive(Debug, Clone, Copy, Default)]
+struct WristTrack {
+    previous: Option<(f64, Wrench)>,
+    latest: Option<(f64, Wrench)>,
+}
+
+impl WristTrack {
+    /// Takes the reading `wrist` stamped `timestamp` and returns the newest reading carried
+    /// forward by `age` s. A repeated timestamp is the same package read again (a cycle on
+    /// which its arm sent nothing new), so it is carried further; a timestamp that went back is
+    /// a restarted controller, and starts the track over.
+    fn aligned(&mut self, timestamp: f64, wrist: Wrench, age: f64) -> Wrench {
+        let (t1, w1) = match self.latest {
+            Some(latest) if timestamp == latest.0 => latest,
+            Some(latest) if timestamp > latest.0 => {
+                self.previous = Some(latest);
+                (timestamp, wrist)
+            }
+            _ => {
+                self.previous = None;
+                (timestamp, wrist)
+            }
+        };
+        self.latest = Some((t1, w1));
+        match self.previous {
+            Some((t0, w0)) => {
+                // No further than the last change reaches: a controller whose clock stepped
+                // by less than a period must not scale it up.
+                let k = (age / (t1 - t0)).min(1.0);
+                let change = w1 - w0;
+                Wrench::new(w1.force + change.force * k, w1.torque + change.torque * k)
+            }
+            None => w1,
+        }
+    }
+}
+
 impl<'p> ControlLoop<'p> {
     /// An episode starting from both arms' current state, under `policy`, disarmed.
     ///
@@ -286,7 +326,7 @@ impl<'p> ControlLoop<'p> {
                 env: Wrench::zero(),
             },
             qd: [Joints::zeros(); 2],
-            last_wrist: [None; 2],
+            wrists: [WristTrack::default(); 2],
             object,
             residual: 0.0,
             depth: 0.0,
@@ -331,20 +371,7 @@ impl<'p> ControlLoop<'p> {
             self.measured.q[arm] = Joints::from_row_slice(&s.actual_q);
             self.qd[arm] = Joints::from_row_slice(&s.actual_qd);
             let wrist = frames::wrist_wrench(&self.bases[arm], &s.actual_tcp_force);
-            self.measured.wrist[arm] = match self.last_wrist[arm] {
-                Some((t, last)) if s.timestamp > t => {
-                    // No further than the last change reaches: a controller whose clock
-                    // stepped by less than a period must not scale it up.
-                    let k = (age / (s.timestamp - t)).min(1.0);
-                    let change = wrist - last;
-                    Wrench::new(
-                        wrist.force + change.force * k,
-                        wrist.torque + change.torque * k,
-                    )
-                }
-                _ => wrist,
-            };
-            self.last_wrist[arm] = Some((s.timestamp, wrist));
+            self.measured.wrist[arm] = self.wrists[arm].aligned(s.timestamp, wrist, age);
         }
         let estimate = self.p.chain.object_from_joints(&self.measured.q);
         self.object = estimate.pose;

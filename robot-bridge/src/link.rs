@@ -13,6 +13,7 @@ use crate::rtde::{Recipe, Value};
 use controller::ur::Joints;
 use std::io::{self, BufRead, BufReader, Write};
 use std::net::{SocketAddr, TcpStream};
+use std::os::fd::{AsFd, BorrowedFd};
 use std::time::Duration;
 use thiserror::Error;
 
@@ -212,6 +213,7 @@ pub struct Link {
     counter: i32,
     rate: f64,
     e_series: bool,
+    skipped: u64,
 }
 
 impl Link {
@@ -237,6 +239,7 @@ impl Link {
             counter: 0,
             rate,
             e_series,
+            skipped: 0,
         })
     }
 
@@ -255,13 +258,42 @@ impl Link {
         self.e_series
     }
 
-    /// The next state package, waiting at most the read timeout.
+    /// The controller's newest state: waits at most the read timeout for a package, then skips
+    /// to the newest one already received (see [`RtdeClient::receive_latest_into`]). A loop that
+    /// read one package per arm per cycle would keep, forever, any backlog it once fell into.
     ///
     /// # Errors
     /// The connection failed, timed out or sent a package that does not decode.
     pub fn read(&mut self) -> Result<RobotState, LinkError> {
-        self.client.receive_into(&mut self.values)?;
+        let (_, skipped) = self.client.receive_latest_into(&mut self.values)?;
+        self.skipped += skipped as u64;
         Ok(RobotState::from_values(&self.outputs, &self.values)?)
+    }
+
+    /// The newest state already received, without waiting: `None` if no whole package has
+    /// arrived since the last read (see [`RtdeClient::try_receive_latest_into`]).
+    ///
+    /// # Errors
+    /// The connection failed or sent a package that does not decode.
+    pub fn poll(&mut self) -> Result<Option<RobotState>, LinkError> {
+        match self.client.try_receive_latest_into(&mut self.values)? {
+            Some((_, skipped)) => {
+                self.skipped += skipped as u64;
+                Ok(Some(RobotState::from_values(&self.outputs, &self.values)?))
+            }
+            None => Ok(None),
+        }
+    }
+
+    /// How long [`Link::read`] waits for a package.
+    pub fn read_timeout(&self) -> Duration {
+        self.client.config().read_timeout
+    }
+
+    /// State packages [`Link::read`] skipped as older than a newer one already received, since
+    /// the link connected.
+    pub fn skipped(&self) -> u64 {
+        self.skipped
     }
 
     /// Writes joint targets to the servo program's registers, with the next watchdog count.
@@ -283,6 +315,13 @@ impl Link {
     /// The script port failed.
     pub fn start_program(&self, timeout: Duration) -> Result<(), LinkError> {
         send_program(self.addrs.script, &servo_program(self.rate, 10.0), timeout)
+    }
+}
+
+/// The link's socket, to wait on beside the other arm's (see [`RtdeClient`]'s `AsFd`).
+impl AsFd for Link {
+    fn as_fd(&self) -> BorrowedFd<'_> {
+        self.client.as_fd()
     }
 }
 

@@ -6,21 +6,27 @@
 //! 2. unless in dry run, write each arm's measured joints as its first target, send the servo
 //!    program ([`crate::link::servo_program`]) and keep writing them until both programs play;
 //! 3. arm the supervisor, which refuses if the state would trip a limiter at once;
-//! 4. every cycle: read arm 0's state, then arm 1's (each controller sends one package per
-//!    period, so the reads pace the loop), run the cycle, write the targets the supervisor lets
-//!    through;
-//! 5. stop at the episode's end, a trip, a read that times out (the freshness limit) or a
-//!    broken connection. The bridge then writes nothing more, so the program's RTDE watchdog
+//! 4. every cycle: wait for arm 0's next state, taking arm 1's as it arrives meanwhile (one
+//!    `poll(2)` on both sockets), run the cycle, write the targets the supervisor lets through.
+//!    Arm 0's controller paces the loop; arm 1's newest state goes into the cycle with its age,
+//!    for the control loop to bring its wrist wrench to the cycle's instant. Each read skips to
+//!    the newest package a controller sent ([`Link::read`]), so a cycle that ran late costs
+//!    that cycle only;
+//! 5. stop at the episode's end, a trip, a stale state (arm 0 silent for its read timeout, or
+//!    either arm's state older than the freshness limit) or a broken connection. The bridge then writes nothing more, so the program's RTDE watchdog
 //!    stops it: an arm never runs on after the bridge stops.
 //!
 //! The period between two cycles' writes is recorded for the jitter figures.
 
-use crate::client::ClientError;
+use crate::client::RobotState;
 use crate::control::{ControlLoop, ControlLoopError, ControlParams, CycleRecord};
 use crate::hotswap::ActivePolicy;
 use crate::link::{Link, LinkError};
 use crate::safety::{ArmError, Decision, Trip};
 use controller::task::Outcome;
+use nix::errno::Errno;
+use nix::poll::{PollFd, PollFlags, PollTimeout, poll};
+use std::os::fd::AsFd;
 use std::time::{Duration, Instant};
 use thiserror::Error;
 
@@ -78,6 +84,9 @@ pub enum RunError {
         /// The control loop's, Hz.
         config_hz: f64,
     },
+    /// Waiting on the two links' sockets failed.
+    #[error("cannot wait on the arms' sockets: {0}")]
+    Wait(#[source] std::io::Error),
     /// A program did not start playing.
     #[error(
         "arm {arm}: the servo program did not start within {timeout:?} (runtime state {state})"
@@ -116,11 +125,14 @@ pub struct EpisodeReport {
     /// The time between successive cycles' writes, s (one per commanded cycle after the
     /// first).
     pub periods: Vec<f64>,
-    /// From the second arm's state arriving to the targets written, s, per commanded cycle:
-    /// the bridge's own share of each period.
+    /// From arm 0's state arriving to the targets written, s, per commanded cycle: the
+    /// bridge's own share of each period.
     pub latencies: Vec<f64>,
     /// The controller's period, s.
     pub nominal_period: f64,
+    /// Each arm's state packages skipped in the episode as older than one already received
+    /// (see [`Link::read`]): how often the loop fell behind a controller.
+    pub skipped: [u64; 2],
 }
 
 impl EpisodeReport {
@@ -146,9 +158,39 @@ fn link_err(arm: usize) -> impl Fn(LinkError) -> RunError {
     move |source| RunError::Link { arm, source }
 }
 
-/// Whether a link error is a read timeout: the freshness limit's business, not a failure.
-fn is_timeout(e: &LinkError) -> bool {
-    matches!(e, LinkError::Rtde(ClientError::Timeout { .. }))
+/// Waits for arm 0's next state, taking arm 1's as it arrives meanwhile, each with the instant
+/// it was read (see the module docs). `false` if arm 0 sent nothing within its read timeout.
+fn next_states(
+    links: &mut [Link; 2],
+    states: &mut [RobotState; 2],
+    received: &mut [Instant; 2],
+) -> Result<bool, RunError> {
+    let deadline = Instant::now() + links[0].read_timeout();
+    loop {
+        for arm in [1, 0] {
+            if let Some(s) = links[arm].poll().map_err(link_err(arm))? {
+                states[arm] = s;
+                received[arm] = Instant::now();
+                if arm == 0 {
+                    return Ok(true);
+                }
+            }
+        }
+        let left = deadline.saturating_duration_since(Instant::now());
+        if left.is_zero() {
+            return Ok(false);
+        }
+        // poll(2) counts whole milliseconds: round up, so a wait never ends early.
+        let ms = u16::try_from(left.as_micros().div_ceil(1000)).unwrap_or(u16::MAX);
+        let mut fds = [
+            PollFd::new(links[0].as_fd(), PollFlags::POLLIN),
+            PollFd::new(links[1].as_fd(), PollFlags::POLLIN),
+        ];
+        match poll(&mut fds, PollTimeout::from(ms)) {
+            Ok(_) | Err(Errno::EINTR) => {}
+            Err(e) => return Err(RunError::Wait(e.into())),
+        }
+    }
 }
 
 /// When a cycle ran, as the bridge's clock saw it.
@@ -157,8 +199,7 @@ pub struct CycleTiming {
     /// The time since the previous cycle's write, s (`None` for the first write, and for a
     /// cycle that wrote nothing).
     pub period: Option<f64>,
-    /// From the second arm's state arriving to the targets written, s (0 if nothing was
-    /// written).
+    /// From arm 0's state arriving to the targets written, s (0 if nothing was written).
     pub latency: f64,
 }
 
@@ -188,6 +229,7 @@ pub fn run_episode(
         }
     }
     let capacity = (params.task.episode_steps + 1) * params.control.substeps + 16;
+    let skipped_before = [links[0].skipped(), links[1].skipped()];
     let nominal_period = 1.0 / links[0].rate();
     let states = [
         links[0].read().map_err(link_err(0))?,
@@ -211,23 +253,14 @@ pub fn run_episode(
         periods: Vec::with_capacity(capacity),
         latencies: Vec::with_capacity(capacity),
         nominal_period,
+        skipped: [0; 2],
     };
     let mut last_write: Option<Instant> = None;
     let mut received = [Instant::now(); 2];
     let mut states = states;
     let mut cycles = 0;
     loop {
-        let mut stale = false;
-        for arm in 0..2 {
-            match links[arm].read() {
-                Ok(s) => {
-                    states[arm] = s;
-                    received[arm] = Instant::now();
-                }
-                Err(e) if is_timeout(&e) => stale = true,
-                Err(e) => return Err(link_err(arm)(e)),
-            }
-        }
+        let stale = !next_states(links, &mut states, &mut received)?;
         let now = Instant::now();
         let ages = received.map(|r| now.duration_since(r).as_secs_f64());
         if stale {
@@ -281,6 +314,7 @@ pub fn run_episode(
     report.episode_return = control.episode_return();
     report.policy_version = control.policy_version();
     report.cycles = cycles;
+    report.skipped = [0, 1].map(|arm| links[arm].skipped() - skipped_before[arm]);
     Ok(report)
 }
 

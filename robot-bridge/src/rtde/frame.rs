@@ -53,6 +53,11 @@ impl<R: Read> FrameReader<R> {
         }
     }
 
+    /// The stream the packages are read from.
+    pub fn get_ref(&self) -> &R {
+        &self.inner
+    }
+
     /// The next whole package, header included. Blocks as the underlying stream does.
     pub fn read_package(&mut self) -> Result<&[u8], FrameError> {
         self.start += std::mem::take(&mut self.consume);

@@ -165,3 +165,48 @@ fn a_clock_step_shorter_than_the_age_does_not_scale_the_change_up() {
         "the change was scaled by more than one: {off} N off"
     );
 }
+
+#[test]
+fn a_state_read_again_is_carried_further_along_its_last_change() {
+    let s = setup();
+    let dt = s.params.control.dt;
+    let ramp = |k: f64| s.rest + Vector3::y() * k;
+    // Arm 0 sent nothing new for the third cycle: its second state comes again, a period
+    // older, and is carried a whole period along the change between its first two.
+    let samples = [
+        ([dt, dt], [ramp(1.0), s.rest], [0.0, 0.0]),
+        ([2.0 * dt, 2.0 * dt], [ramp(2.0), s.rest], [0.0, 0.0]),
+        ([2.0 * dt, 3.0 * dt], [ramp(2.0), s.rest], [dt, 0.0]),
+    ];
+    let records = run(&s, &samples);
+    let simultaneous = run(
+        &s,
+        &[
+            samples[0],
+            samples[1],
+            ([3.0 * dt; 2], [ramp(3.0), s.rest], [0.0; 2]),
+        ],
+    );
+    let off = (records[2].wrist[0].force - simultaneous[2].wrist[0].force).norm();
+    assert!(off < 1e-9, "the repeated state was left {off} N behind");
+}
+
+#[test]
+fn a_controller_clock_that_went_back_starts_the_change_over() {
+    let s = setup();
+    let dt = s.params.control.dt;
+    let ramp = |k: f64| s.rest + Vector3::y() * k;
+    // Arm 0's controller restarted between the second and third cycles: its old readings say
+    // nothing about the new one's, which is taken as it is.
+    let samples = [
+        ([dt, dt], [ramp(1.0), s.rest], [0.0, 0.0]),
+        ([2.0 * dt, 2.0 * dt], [ramp(2.0), s.rest], [0.0, 0.0]),
+        ([0.5 * dt, 3.0 * dt], [ramp(5.0), s.rest], [0.5 * dt, 0.0]),
+    ];
+    let records = run(&s, &samples);
+    let off = (records[2].wrist[0].force - ramp(5.0)).norm();
+    assert!(
+        off < 1e-9,
+        "carried {off} N along a change across the restart"
+    );
+}

@@ -194,6 +194,38 @@ fn the_emulator_streams_at_500_hz_for_a_second() {
 }
 
 #[test]
+fn a_client_that_fell_behind_skips_to_the_newest_state_and_counts_what_it_skipped() {
+    let emulator = support::start(support::config());
+    let mut client = connect(emulator.rtde_addr());
+    client.setup_outputs(&STATE_OUTPUTS, 500.0).unwrap();
+    client.start().unwrap();
+    let recipe = client.output_recipe().unwrap().clone();
+    let mut values = Vec::with_capacity(recipe.types().len());
+    let stamp = |values: &[Value]| RobotState::from_values(&recipe, values).unwrap().timestamp;
+    client.receive_into(&mut values).unwrap();
+    let before = stamp(&values);
+    // 100 ms without reading: about 50 packages wait in the socket.
+    std::thread::sleep(Duration::from_millis(100));
+    let (_, skipped) = client.receive_latest_into(&mut values).unwrap();
+    let newest = stamp(&values);
+    assert!(
+        newest - before >= 0.08,
+        "read {:.1} ms after the last state, not the newest",
+        (newest - before) * 1e3
+    );
+    assert!(skipped >= 30, "skipped {skipped} packages");
+    // Nothing older is left: the next package is the controller's next period.
+    client.receive_into(&mut values).unwrap();
+    let next = stamp(&values);
+    assert!(
+        next > newest && next - newest < 0.01,
+        "the next package is {:.1} ms after the newest",
+        (next - newest) * 1e3
+    );
+    client.pause().unwrap();
+}
+
+#[test]
 fn joint_targets_in_input_registers_move_actual_q_within_the_speed_limits() {
     let emulator = support::start(support::config());
     let mut client = connect(emulator.rtde_addr());

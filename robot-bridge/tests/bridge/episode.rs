@@ -286,3 +286,48 @@ fn a_dry_run_computes_every_cycle_and_commands_nothing() {
     let moved = (rig.view.peg_pose().translation.vector - start.translation.vector).norm();
     assert!(moved < 1e-4, "the peg moved {moved} m");
 }
+
+#[test]
+fn a_loop_that_stalled_acts_on_the_newest_states_not_on_the_queue() {
+    let env = shipped_env();
+    let mut rig = rig(&env);
+    let (_swapper, mut active) = swap_channel(fresh_policy(&env, 1), 1);
+    let params = ControlParams::from_env(&env, &env.target_center, 0.0, 0.05, true);
+    let options = RunOptions {
+        max_cycles: Some(60),
+        ..RunOptions::default()
+    };
+    // Cycle 20 takes 30 ms: both controllers send about 15 packages meanwhile.
+    let stall = Duration::from_millis(30);
+    let mut resumed = None;
+    let mut soon_after = 0;
+    let report = run_episode(
+        &mut rig.links,
+        params,
+        &mut active,
+        &options,
+        &mut |r: &CycleRecord, _: &CycleTiming| {
+            if r.cycle == 20 {
+                std::thread::sleep(stall);
+                resumed = Some(std::time::Instant::now());
+            } else if resumed.is_some_and(|t| t.elapsed() < Duration::from_millis(10)) {
+                soon_after += 1;
+            }
+            true
+        },
+    )
+    .expect("the dry run runs");
+    assert_eq!(report.cycles, 60);
+    assert!(report.trip.is_none(), "{:?}", report.trip);
+    // The packages sent during the stall were skipped, not worked through one a cycle: in the
+    // 10 ms after it, the loop ran at the controllers' pace (5 periods), not through a queue.
+    assert!(
+        report.skipped.iter().all(|s| *s >= 8),
+        "skipped {:?}",
+        report.skipped
+    );
+    assert!(
+        soon_after <= 7,
+        "{soon_after} cycles in the 10 ms after the stall"
+    );
+}
