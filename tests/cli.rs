@@ -922,6 +922,13 @@ fn bridge_runs_an_episode_on_ur_sim_and_prints_its_report() {
         report["missed_cycles"].as_u64().expect("missed") < cycles,
         "{report}"
     );
+    let skipped = report["skipped_packages"]
+        .as_array()
+        .expect("skipped packages");
+    assert!(
+        skipped.len() == 2 && skipped.iter().all(|s| s.as_u64().is_some()),
+        "{report}"
+    );
     let clean = report["trip"].is_null();
     assert_eq!(bridge.wait(), Some(if clean { 0 } else { 1 }), "{report}");
     assert_eq!(sim.terminate(), Some(0));

@@ -547,6 +547,7 @@ fn report_json(episode: u64, r: &EpisodeReport) -> serde_json::Value {
         "policy_version": r.policy_version,
         "swaps": r.swaps.len(),
         "missed_cycles": r.missed_cycles(),
+        "skipped_packages": r.skipped,
         "period_p99_deviation_us": p99,
     })
 }
