@@ -364,8 +364,9 @@ pub fn run(args: &BenchArgs, config: Option<&std::path::Path>) -> Result<ExitCod
                 1000 + t as u64,
                 &mut keep,
             )?;
+            let tripped = r.trip.map(|trip| format!(" ({trip})")).unwrap_or_default();
             eprintln!(
-                "trial {}: hole error {:.1} mm, {:?} in {} steps, max |F_env| {:.1} N estimated, {:.1} N simulated",
+                "trial {}: hole error {:.1} mm, {:?}{tripped} in {} steps, max |F_env| {:.1} N estimated, {:.1} N simulated",
                 t + 1,
                 size * 1e3,
                 r.outcome,
