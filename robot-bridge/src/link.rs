@@ -290,8 +290,8 @@ impl Link {
         self.client.config().read_timeout
     }
 
-    /// State packages [`Link::read`] skipped as older than a newer one already received, since
-    /// the link connected.
+    /// State packages [`Link::read`] and [`Link::poll`] skipped as older than a newer one
+    /// already received, since the link connected.
     pub fn skipped(&self) -> u64 {
         self.skipped
     }

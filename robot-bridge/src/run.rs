@@ -13,8 +13,9 @@
 //!    the newest package a controller sent ([`Link::read`]), so a cycle that ran late costs
 //!    that cycle only;
 //! 5. stop at the episode's end, a trip, a stale state (arm 0 silent for its read timeout, or
-//!    either arm's state older than the freshness limit) or a broken connection. The bridge then writes nothing more, so the program's RTDE watchdog
-//!    stops it: an arm never runs on after the bridge stops.
+//!    either arm's state older than the freshness limit) or a broken connection. The bridge
+//!    then writes nothing more, so the program's RTDE watchdog stops it: an arm never runs on
+//!    after the bridge stops.
 //!
 //! The period between two cycles' writes is recorded for the jitter figures.
 
