@@ -499,7 +499,8 @@ impl Env for PegInHoleEnv {
         let prev_distance = episode.insertion.distance(&object);
         let target = episode.insertion.target(&p.task, &object);
         // A rejected action changes nothing: the episode goes on as it was.
-        let clipped = episode.control.set_action(&target, &object, action)?;
+        let axes = episode.insertion.residual_axes(&p.task);
+        let clipped = episode.control.set_action(&target, &object, action, axes)?;
 
         // From here a failure leaves the scene part-way through the step: the episode is over.
         episode.done = true;

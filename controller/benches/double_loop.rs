@@ -1,7 +1,7 @@
 //! Criterion bench of one full double-loop step for both arms (closed-form IK included), beside
 //! the kinematics it is built from.
 
-use controller::action::{ActionMap, Bounds, ImpedanceScale, OuterImpedance};
+use controller::action::{ActionMap, Bounds, ImpedanceScale, OuterImpedance, ResidualAxes};
 use controller::double_loop::{DoubleLoop, DoubleLoopParams, Measured};
 use controller::grasp::ObjectModel;
 use controller::impedance::ImpedanceParams;
@@ -55,6 +55,7 @@ fn bench(c: &mut Criterion) {
         &target,
         &object,
         &[0.1, -0.2, 0.3, 0.0, 0.5, -0.5, 0.2, 0.2, 0.2],
+        ResidualAxes::Full,
     )
     .expect("valid action");
     let m = Measured {

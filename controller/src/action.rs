@@ -74,6 +74,27 @@ pub struct Action {
     pub impedance: Option<(Vector3<f64>, Vector3<f64>)>,
 }
 
+/// Which entries of `a_x` act in a high-level step.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ResidualAxes {
+    /// All three: the paper's action.
+    Full,
+    /// Only z, the hole's axis (world z): the planner alone moves the object across it. Not in
+    /// the paper; the planner's search asks for it while it walks its spiral
+    /// ([`crate::insertion::SearchParams::residual`]).
+    Axial,
+}
+
+impl ResidualAxes {
+    /// `dx` with the entries that do not act zeroed.
+    pub fn apply(self, dx: Vector3<f64>) -> Vector3<f64> {
+        match self {
+            ResidualAxes::Full => dx,
+            ResidualAxes::Axial => Vector3::new(0.0, 0.0, dx.z),
+        }
+    }
+}
+
 /// Maps raw policy outputs to [`Action`]s.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ActionMap {

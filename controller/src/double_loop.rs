@@ -17,7 +17,7 @@
 //! The desired trajectory is piecewise linear, so its acceleration inside a period is zero and
 //! the inertial wrench fed forward is zero; gravity and the environment wrench are shared.
 
-use crate::action::{Action, ActionMap, FULL_ACTION_DIM};
+use crate::action::{Action, ActionMap, FULL_ACTION_DIM, ResidualAxes};
 use crate::chain::{ClosedChain, ObjectEstimate};
 use crate::error::ControlError;
 use crate::grasp::{GraspDecomposition, ObjectModel, arm_demand, env_from_wrists};
@@ -135,13 +135,16 @@ impl DoubleLoop {
     }
 
     /// A new high-level step: the planner's sub-goal toward `target` from the object's measured
-    /// pose `object`, plus the policy's `raw` action. Returns how many raw entries were clipped.
-    /// On error nothing changes and the previous action stays in force.
+    /// pose `object`, plus the policy's `raw` action, of whose position change only `axes` act
+    /// (the action in force, [`DoubleLoop::action`], has the others zeroed). Returns how many
+    /// raw entries were clipped. On error nothing changes and the previous action stays in
+    /// force.
     pub fn set_action(
         &mut self,
         target: &Isometry3<f64>,
         object: &Isometry3<f64>,
         raw: &[f64],
+        axes: ResidualAxes,
     ) -> Result<usize, ControlError> {
         if !pose_is_finite(target) {
             return Err(ControlError::NonFinite { input: "target" });
@@ -151,7 +154,8 @@ impl DoubleLoop {
                 input: "object pose",
             });
         }
-        let (action, clipped) = self.params.actions.map(raw)?;
+        let (mut action, clipped) = self.params.actions.map(raw)?;
+        action.dx = axes.apply(action.dx);
         let x_g = self
             .planner
             .step(&object.translation.vector, &target.translation.vector);

@@ -33,6 +33,9 @@
 //!   target then walks an Archimedean spiral around the nominal axis at the peg's own height
 //!   less `press`, as industrial insertions search, until the tip drops again; then the goal,
 //!   and the spiral from where it left off should the peg stall again.
+//! - On a step that walks the spiral, the policy's position change acts along the axis only if
+//!   [`SearchParams::residual`] says so ([`Insertion::residual_axes`]): its impedance acts as
+//!   ever, but the spiral alone moves the peg across the face.
 //!
 //! With 1 mm of radial clearance a hole 1-5 mm off puts the peg on the face, where the contact
 //! force is vertical and says nothing of which way the hole is: the paper's observation
@@ -55,6 +58,7 @@
 //! is there because the reward depends on it (the success bonus shrinks as the episode goes on):
 //! without it the task is not Markov, and a critic cannot tell that waiting costs bonus.
 
+use crate::action::ResidualAxes;
 use crate::chain::ClosedChain;
 use crate::double_loop::Measured;
 use crate::grasp::GraspDecomposition;
@@ -145,6 +149,10 @@ pub struct SearchParams {
     pub radius: f64,
     /// High-level steps in which the tip descends less than [`STALL_DROP`] that make a stall.
     pub stall_steps: usize,
+    /// Which entries of the policy's position change act on a step that walks the spiral
+    /// ([`Insertion::residual_axes`]). With [`ResidualAxes::Full`] a policy's lateral action
+    /// can outpace the spiral (2 mm per step against its 0.5 mm) and drag the peg past the hole.
+    pub residual: ResidualAxes,
 }
 
 /// A tip that has descended this much since the last mark is moving, not stalled, m.
@@ -179,6 +187,8 @@ pub struct Insertion {
     approach: Isometry3<f64>,
     descending: bool,
     search: Search,
+    /// The last target was a point of the spiral.
+    spiralling: bool,
 }
 
 impl Insertion {
@@ -200,6 +210,7 @@ impl Insertion {
                 theta: 0.0,
                 steps: 0,
             },
+            spiralling: false,
         }
     }
 
@@ -218,9 +229,19 @@ impl Insertion {
         self.search.steps
     }
 
+    /// Which entries of the policy's position change act with the last [`Insertion::target`]:
+    /// the search's [`SearchParams::residual`] on a step that walks the spiral, else all.
+    pub fn residual_axes(&self, p: &InsertionParams) -> ResidualAxes {
+        match p.search {
+            Some(s) if self.spiralling => s.residual,
+            _ => ResidualAxes::Full,
+        }
+    }
+
     /// The planner's target this step, from the peg's pose by the arms' kinematics (see the
     /// module docs).
     pub fn target(&mut self, p: &InsertionParams, object: &Isometry3<f64>) -> Isometry3<f64> {
+        self.spiralling = false;
         let half = p.peg_half_length;
         let mouth_z = self.approach.translation.z - half - p.approach_clearance;
         let tip_z = object.translation.z - half;
@@ -271,6 +292,7 @@ impl Insertion {
             return target;
         }
         st.steps += 1;
+        self.spiralling = true;
         let b = s.pitch / std::f64::consts::TAU;
         st.theta += s.step / (b * st.theta).hypot(b);
         if b * st.theta > s.radius {
@@ -522,6 +544,7 @@ mod tests {
             press: 0.002,
             radius: 0.007,
             stall_steps: 3,
+            residual: ResidualAxes::Axial,
         };
         (
             InsertionParams {
@@ -599,6 +622,42 @@ mod tests {
             t
         });
         assert_eq!(stage.search_steps(), 200);
+    }
+
+    #[test]
+    fn only_a_step_on_the_spiral_takes_the_searchs_residual_axes() {
+        let (p, s) = searching();
+        let (mut stage, _) = over_the_hole(&p);
+        assert_eq!(stage.residual_axes(&p), ResidualAxes::Full);
+        let face = Isometry3::translation(0.5, 0.0, 0.1 + 0.05);
+        // Committed and stalling, not yet spiralling: the whole residual acts.
+        for _ in 0..s.stall_steps {
+            stage.target(&p, &face);
+            assert_eq!(stage.search_steps(), 0);
+            assert_eq!(stage.residual_axes(&p), ResidualAxes::Full);
+        }
+        for _ in 0..5 {
+            stage.target(&p, &face);
+            assert_eq!(stage.residual_axes(&p), ResidualAxes::Axial);
+        }
+        // The same peg under a search whose residual stays full.
+        let full = InsertionParams {
+            search: Some(SearchParams {
+                residual: ResidualAxes::Full,
+                ..s
+            }),
+            ..p
+        };
+        assert_eq!(stage.residual_axes(&full), ResidualAxes::Full);
+        // The tip drops into the hole: the goal, and the whole residual again.
+        stage.target(&p, &Isometry3::translation(0.5, 0.0, 0.1 + 0.05 - 0.002));
+        assert_eq!(stage.residual_axes(&p), ResidualAxes::Full);
+        // The paper's planner never searches.
+        let (mut plain, _) = over_the_hole(&params());
+        for _ in 0..20 {
+            plain.target(&params(), &face);
+            assert_eq!(plain.residual_axes(&params()), ResidualAxes::Full);
+        }
     }
 
     #[test]

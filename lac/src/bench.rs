@@ -8,6 +8,7 @@ use actor::params::SceneParams;
 use actor::scripted::ScriptedPolicy;
 use actor::sim::Scene;
 use anyhow::{Context, Result};
+use controller::action::ResidualAxes;
 use controller::double_loop::{DoubleLoop, Measured};
 use controller::grasp::GraspDecomposition;
 use controller::se3::Wrench;
@@ -78,8 +79,13 @@ fn controller(args: &BenchArgs, config: Option<&std::path::Path>) -> Result<Exit
     let step_us = time_each(steps, |i| {
         if i % params.substeps == 0 {
             let pose = dl.chain().object_from_joints(&q).pose;
-            dl.set_action(&target(i / params.substeps), &pose, &action)
-                .expect("valid action");
+            dl.set_action(
+                &target(i / params.substeps),
+                &pose,
+                &action,
+                ResidualAxes::Full,
+            )
+            .expect("valid action");
         }
         let m = Measured {
             q,

@@ -598,9 +598,10 @@ impl<'p> ControlLoop<'p> {
             .map(|a| a.clamp(-1.0, 1.0).powi(2))
             .sum();
         let target = self.insertion.target(&self.p.task, &self.object);
+        let axes = self.insertion.residual_axes(&self.p.task);
         self.clipped += self
             .control
-            .set_action(&target, &self.object, &self.action)?;
+            .set_action(&target, &self.object, &self.action, axes)?;
         Ok(())
     }
 

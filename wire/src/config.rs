@@ -372,6 +372,9 @@ pub struct ControllerConfig {
     pub search_radius: f64,
     /// Time without descending that makes a stall, s; at least one high-level step.
     pub search_stall_time: f64,
+    /// Which entries of the policy's position action act while the planner walks the spiral
+    /// (not in the paper: `full`).
+    pub search_residual: SearchResidualMode,
 }
 
 /// What the planner does when the committed peg stalls on the hole's face.
@@ -382,6 +385,16 @@ pub enum PlannerSearch {
     Off,
     /// Walks an Archimedean spiral around the nominal axis (`controller::insertion`).
     Spiral,
+}
+
+/// Which entries of the policy's position action act while the planner walks its spiral.
+#[derive(Deserialize, Debug, Clone, Copy, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum SearchResidualMode {
+    /// All three, as on every other step.
+    Full,
+    /// Only the one along the hole's axis: the spiral alone moves the peg across the face.
+    Axial,
 }
 
 /// `[sim]`: the physics simulation.
@@ -685,6 +698,7 @@ fn check_controller(c: &Check<'_>, controller: &ControllerConfig) -> Result<(), 
         search_press,
         search_radius,
         search_stall_time,
+        search_residual: _,
     } = *controller;
     let (mass, damping, stiffness) = (
         left_open(0.0, 1e3),
@@ -1380,9 +1394,28 @@ mod tests {
             );
             assert!(closed(b[0], b[1]).contains(&m.mount_damping), "{}", m.name);
         }
-        for c in [&search_hole, &bridge, &materials] {
+        // The axial search changes the residual during the spiral only; every other config
+        // keeps the whole residual.
+        let axial = load_named("lac-bridge-axial.toml");
+        assert_eq!(axial.controller.search_residual, SearchResidualMode::Axial);
+        let whole = ControllerConfig {
+            search_residual: SearchResidualMode::Full,
+            ..axial.controller.clone()
+        };
+        assert_eq!(
+            (&whole, &axial.task, &axial.sim, &axial.sac),
+            (
+                &materials.controller,
+                &materials.task,
+                &materials.sim,
+                &materials.sac
+            )
+        );
+        assert_eq!(lac.controller.search_residual, SearchResidualMode::Full);
+        for c in [&search_hole, &bridge, &materials, &axial] {
             assert_ne!(c.run.name, lac.run.name);
         }
+        assert_ne!(axial.run.name, materials.run.name);
         for c in [&td3, &sac, &fixed, &no_lstm] {
             assert_ne!(c.run.name, lac.run.name);
             assert_eq!(

@@ -1,8 +1,10 @@
 //! From the validated config to the controller's own parameter types, converted by hand here so
 //! the controller stays free of serde and of this crate.
 
-use crate::config::{Config, DenseRewardForm, ImpedanceScale, OuterImpedanceMode, PlannerSearch};
-use controller::action::{self, ActionMap, Bounds, OuterImpedance};
+use crate::config::{
+    Config, DenseRewardForm, ImpedanceScale, OuterImpedanceMode, PlannerSearch, SearchResidualMode,
+};
+use controller::action::{self, ActionMap, Bounds, OuterImpedance, ResidualAxes};
 use controller::double_loop::DoubleLoopParams;
 use controller::grasp::ObjectModel;
 use controller::impedance::ImpedanceParams;
@@ -97,6 +99,10 @@ pub fn search_params(cfg: &Config) -> Option<SearchParams> {
             press: c.search_press,
             radius: c.search_radius,
             stall_steps: ((c.search_stall_time * high).round() as usize).max(1),
+            residual: match c.search_residual {
+                SearchResidualMode::Full => ResidualAxes::Full,
+                SearchResidualMode::Axial => ResidualAxes::Axial,
+            },
         }),
     }
 }

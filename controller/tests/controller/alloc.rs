@@ -3,7 +3,7 @@
 #![allow(unsafe_code)]
 
 use crate::common::params;
-use controller::action::OuterImpedance;
+use controller::action::{OuterImpedance, ResidualAxes};
 use controller::double_loop::{DoubleLoop, Measured};
 use controller::layout::DualArmLayout;
 use controller::se3::Wrench;
@@ -69,7 +69,8 @@ fn control_steps_do_not_allocate() {
     for i in 0..500 {
         if i % 25 == 0 {
             let pose = dl.chain().object_from_joints(&q).pose;
-            dl.set_action(&target, &pose, &action).unwrap();
+            dl.set_action(&target, &pose, &action, ResidualAxes::Full)
+                .unwrap();
         }
         q = dl.step(&Measured { q, wrist, env }).unwrap().q_target;
     }

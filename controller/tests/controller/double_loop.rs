@@ -1,7 +1,7 @@
 //! The double loop as one step, the action mapping and the PD planner.
 
 use crate::common::params;
-use controller::action::{ActionMap, Bounds, ImpedanceScale, OuterImpedance};
+use controller::action::{ActionMap, Bounds, ImpedanceScale, OuterImpedance, ResidualAxes};
 use controller::double_loop::{DoubleLoop, Measured};
 use controller::error::ControlError;
 use controller::grasp::{GraspDecomposition, arm_demand};
@@ -94,7 +94,8 @@ fn variable_impedance_follows_the_policy() {
     let mut dl = DoubleLoop::new(layout.chain(), p, &object);
     // Full stiffness on x (u = 1 -> K max), softest on z (u = -1 -> K min).
     let raw = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, -1.0];
-    dl.set_action(&object, &object, &raw).unwrap();
+    dl.set_action(&object, &object, &raw, ResidualAxes::Full)
+        .unwrap();
     let (_, k) = dl.action().impedance.unwrap();
     assert!(
         (k.x - p.actions.stiffness.max).abs() < 1e-9
@@ -147,7 +148,8 @@ fn sub_goal_ramps_over_one_high_level_period() {
     let mut dl = DoubleLoop::new(layout.chain(), p, &object);
     let target = Isometry3::translation(0.0, 0.0, 0.34);
     let raw = [0.5, 0.0, 0.0];
-    dl.set_action(&target, &object, &raw).unwrap();
+    dl.set_action(&target, &object, &raw, ResidualAxes::Full)
+        .unwrap();
     // X_d^o = X_g + a_x, X_g = x + kp e (1 cm error, kp 0.3 -> 3 mm, under the 5 mm clamp).
     let goal = Vector3::new(0.5 * p.actions.max_step, 0.0, 0.35 - 0.3 * 0.01);
     let m = Measured {
@@ -174,12 +176,49 @@ fn sub_goal_ramps_over_one_high_level_period() {
 }
 
 #[test]
+fn an_axial_residual_moves_the_object_along_z_only() {
+    let (layout, object) = start();
+    let q = layout.joints_for(&object).unwrap();
+    let p = params(OuterImpedance::Off);
+    let target = Isometry3::translation(0.0, 0.0, 0.34);
+    let raw = [0.5, -0.7, 0.4];
+    let ramp_goal = |axes| {
+        let mut dl = DoubleLoop::new(layout.chain(), p, &object);
+        dl.set_action(&target, &object, &raw, axes).unwrap();
+        let m = Measured {
+            q,
+            wrist: static_hold(&dl, &object),
+            env: Wrench::zero(),
+        };
+        let mut out = dl.step(&m).unwrap();
+        for _ in 1..p.substeps {
+            out = dl.step(&m).unwrap();
+        }
+        (dl.action().dx, out.object_desired.translation.vector)
+    };
+    let (full_dx, full) = ramp_goal(ResidualAxes::Full);
+    let (axial_dx, axial) = ramp_goal(ResidualAxes::Axial);
+    let step = p.actions.max_step;
+    assert_eq!(full_dx, Vector3::new(0.5, -0.7, 0.4) * step);
+    assert_eq!(axial_dx, Vector3::new(0.0, 0.0, 0.4 * step));
+    // The planner's sub-goal is the same; only the lateral residual is gone.
+    let x_g = Vector3::new(0.0, 0.0, 0.35 - 0.3 * 0.01);
+    assert!((full - (x_g + full_dx)).norm() < 1e-12, "{full}");
+    assert!((axial - (x_g + axial_dx)).norm() < 1e-12, "{axial}");
+}
+
+#[test]
 fn a_rejected_input_leaves_the_loop_untouched() {
     let (layout, object) = start();
     let q = layout.joints_for(&object).unwrap();
     let mut dl = DoubleLoop::new(layout.chain(), params(OuterImpedance::Variable), &object);
-    dl.set_action(&Isometry3::translation(0.01, 0.0, 0.33), &object, &[0.2; 9])
-        .unwrap();
+    dl.set_action(
+        &Isometry3::translation(0.01, 0.0, 0.33),
+        &object,
+        &[0.2; 9],
+        ResidualAxes::Full,
+    )
+    .unwrap();
     let good = Measured {
         q,
         wrist: static_hold(&dl, &object),
@@ -210,11 +249,11 @@ fn a_rejected_input_leaves_the_loop_untouched() {
         })
     );
     assert_eq!(
-        dl.set_action(&object, &object, &[f64::NAN; 9]),
+        dl.set_action(&object, &object, &[f64::NAN; 9], ResidualAxes::Full),
         Err(ControlError::NonFinite { input: "action" })
     );
     assert_eq!(
-        dl.set_action(&object, &object, &[0.0; 3]),
+        dl.set_action(&object, &object, &[0.0; 3], ResidualAxes::Full),
         Err(ControlError::ActionShape {
             expected: 9,
             got: 3
@@ -242,7 +281,8 @@ fn an_unreachable_command_is_an_error_not_a_jump() {
     let mut qm = q;
     let mut failed = None;
     'outer: for _ in 0..400 {
-        dl.set_action(&target, &pose, &[0.0; 3]).unwrap();
+        dl.set_action(&target, &pose, &[0.0; 3], ResidualAxes::Full)
+            .unwrap();
         for _ in 0..25 {
             match dl.step(&Measured { q: qm, ..m }) {
                 Ok(out) => {
