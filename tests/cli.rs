@@ -661,7 +661,50 @@ struct Running {
     lines: mpsc::Receiver<String>,
 }
 
+/// The test's effective user id, from `/proc/self/status`.
+fn effective_uid() -> u32 {
+    let status = std::fs::read_to_string("/proc/self/status").expect("own status");
+    let uid = status
+        .lines()
+        .find_map(|l| l.strip_prefix("Uid:"))
+        .expect("a Uid line");
+    uid.split_whitespace()
+        .nth(1)
+        .and_then(|e| e.parse().ok())
+        .expect("the effective uid")
+}
+
+/// One thread of a running process, from `/proc/PID/task/TID/stat`.
+#[derive(Debug)]
+struct ThreadSched {
+    name: String,
+    /// The scheduling policy: 0 `SCHED_OTHER`, 1 `SCHED_FIFO`.
+    policy: u32,
+    rt_priority: u32,
+}
+
 impl Running {
+    /// Every thread of the process with its scheduling policy and real-time priority.
+    fn threads(&self) -> Vec<ThreadSched> {
+        let dir = format!("/proc/{}/task", self.child.id());
+        std::fs::read_dir(&dir)
+            .expect("the process's threads")
+            .filter_map(|entry| std::fs::read_to_string(entry.ok()?.path().join("stat")).ok())
+            .map(|stat| {
+                // `pid (comm) state ...`: the comm may hold spaces, the fields after it do not;
+                // rt_priority and policy are fields 40 and 41.
+                let open = stat.find('(').expect("comm");
+                let close = stat.rfind(')').expect("comm");
+                let fields: Vec<&str> = stat[close + 2..].split(' ').collect();
+                ThreadSched {
+                    name: stat[open + 1..close].to_owned(),
+                    rt_priority: fields[37].parse().expect("rt_priority"),
+                    policy: fields[38].parse().expect("policy"),
+                }
+            })
+            .collect()
+    }
+
     fn start(args: &[&str]) -> Running {
         let mut child = Command::new(env!("CARGO_BIN_EXE_lac"))
             .args(args)
@@ -823,6 +866,29 @@ fn ur_sim_serves_two_coupled_controllers_until_sigterm() {
             .sum::<f64>()
             / 50.0;
         assert!((fz + half_weight).abs() < 0.3, "arm {arm}: fz {fz}");
+    }
+    // The controllers' threads, and the connection threads their servers started, run
+    // real-time below the bridge's loop where the system grants it (root here); the rest of
+    // the process does not.
+    if effective_uid() == 0 {
+        let threads = sim.threads();
+        let controllers: Vec<_> = threads
+            .iter()
+            .filter(|t| t.name.starts_with("ur-sim"))
+            .collect();
+        assert!(
+            controllers.iter().any(|t| t.name == "ur-sim control")
+                && controllers.iter().any(|t| t.name == "ur-sim rtde"),
+            "{threads:?}"
+        );
+        for t in &controllers {
+            assert_eq!((t.policy, t.rt_priority), (1, 70), "{t:?}");
+        }
+        let main = threads
+            .iter()
+            .find(|t| t.name == "lac")
+            .expect("main thread");
+        assert_eq!((main.policy, main.rt_priority), (0, 0), "{main:?}");
     }
     // Each dashboard answers as a UR's does.
     for offset in [2u16, 5] {

@@ -9,6 +9,14 @@
 //! offers a newly signed policy every 50 ms and, once per episode, a policy with a NaN weight,
 //! one of other shapes and an unsigned one, each of which must be refused while the arms run
 //! on. A cycle is missed when its period exceeds 1.5 periods.
+//!
+//! Scheduling, where the system grants it (root or `CAP_SYS_NICE`; `control_thread_realtime`
+//! says whether it did): the bridge's control loop `SCHED_FIFO` at [`priority::BRIDGE`], the
+//! emulated controllers' threads at [`priority::EMULATOR`] below it, as a real controller's
+//! control loop is real-time on its own hardware; the checking thread `SCHED_IDLE`.
+//!
+//! [`priority::BRIDGE`]: crate::priority::BRIDGE
+//! [`priority::EMULATOR`]: crate::priority::EMULATOR
 
 use std::process::ExitCode;
 use std::sync::Arc;
@@ -87,7 +95,13 @@ fn episode(
         seed,
         ..EmulatorConfig::on_loopback(ip.into())
     });
-    let pair = CoupledPair::start(&env.scene, &object, &hole, seed, configs)?;
+    // The controllers' threads real-time, below the bridge's, as on a real controller; the
+    // threads their servers start for each connection inherit it.
+    let (pair, _) = crate::priority::start_realtime(crate::priority::EMULATOR, || {
+        CoupledPair::start(&env.scene, &object, &hole, seed, configs)
+    })
+    .context("the emulated controllers' threads")?;
+    let pair = pair?;
     for e in &pair.emulators {
         Dashboard::connect(e.dashboard_addr(), Duration::from_secs(2))?.power_up()?;
     }
@@ -99,9 +113,7 @@ fn episode(
         Link::connect(pair.emulators[0].arm_addrs(), client)?,
         Link::connect(pair.emulators[1].arm_addrs(), client)?,
     ];
-    // The controllers were started at normal priority (threads inherit their creator's): only
-    // the control loop is real-time, as it is against real controllers.
-    let realtime = crate::priority::realtime(80).is_ok();
+    let realtime = crate::priority::realtime(crate::priority::BRIDGE).is_ok();
     let report = run_episode(
         &mut links,
         params.clone(),
@@ -136,10 +148,14 @@ pub fn run(args: &BenchArgs, config: Option<&std::path::Path>) -> Result<ExitCod
     };
     let nominal = ControlParams::from_env(&env, &env.target_center, 0.0, 0.05, false);
     // Asked for again around each episode (`episode`); this only tells whether it is granted.
-    let realtime = match crate::priority::realtime(80).and_then(|()| crate::priority::normal()) {
+    let realtime = match crate::priority::realtime(crate::priority::BRIDGE)
+        .and_then(|()| crate::priority::normal())
+    {
         Ok(()) => true,
         Err(e) => {
-            eprintln!("lac bench bridge: the control loop runs at normal priority ({e})");
+            eprintln!(
+                "lac bench bridge: the control loop and the emulated controllers run at normal priority ({e})"
+            );
             false
         }
     };

@@ -246,7 +246,7 @@ pub fn run(args: &BridgeArgs, config: Option<&Path>) -> Result<ExitCode> {
     );
 
     // The other threads run already: only the control loop's is real-time.
-    if let Err(e) = crate::priority::realtime(80) {
+    if let Err(e) = crate::priority::realtime(crate::priority::BRIDGE) {
         eprintln!(
             "lac bridge: the control loop runs at normal priority ({e}); run as root or with CAP_SYS_NICE for real-time scheduling"
         );

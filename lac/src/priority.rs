@@ -1,11 +1,41 @@
-//! Thread scheduling for the robot bridge: the control thread real-time where the system
-//! allows it, the weights checker in the background, so that checking a 300 KB policy never
-//! delays a control cycle on a machine with few cores.
+//! Thread scheduling for the robot bridge and the emulator: the bridge's control thread and the
+//! emulated controllers' threads real-time where the system allows it, the weights checker in
+//! the background, so that checking a 300 KB policy never delays a control cycle on a machine
+//! with few cores.
 //!
 //! Besides the learner's matrix-multiply views and the tests' counting allocators, these libc
 //! calls are the project's only unsafe code: neither std nor nix wraps `sched_setscheduler`.
 
 use std::io;
+
+/// The bridge's control loop's `SCHED_FIFO` priority.
+pub const BRIDGE: i32 = 80;
+
+/// The emulated controllers' threads' priority: real-time, as a UR controller's control loop
+/// is, below the bridge's loop so that on one machine the emulator never delays a bridge cycle
+/// (the bridge computes for well under a period and then waits on the controllers).
+pub const EMULATOR: i32 = 70;
+
+/// Runs `start` on the calling thread under `SCHED_FIFO` at `priority`, so that every thread it
+/// starts inherits that policy (and every thread those start), then returns the calling thread
+/// to normal scheduling. Where real-time scheduling is refused, `start` runs at normal priority
+/// and the refusal comes back beside its result.
+///
+/// # Errors
+/// The calling thread could not return to normal scheduling (what `start` returned is dropped).
+pub fn start_realtime<T>(
+    priority: i32,
+    start: impl FnOnce() -> T,
+) -> io::Result<(T, Option<io::Error>)> {
+    match realtime(priority) {
+        Ok(()) => {
+            let started = start();
+            normal()?;
+            Ok((started, None))
+        }
+        Err(refused) => Ok((start(), Some(refused))),
+    }
+}
 
 /// Runs the calling thread under `SCHED_FIFO` at `priority` (1-99). Needs root or
 /// `CAP_SYS_NICE` (a real-time kernel for guarantees); the error says why it was refused.

@@ -112,11 +112,23 @@ pub fn run(args: &UrSimArgs, config: Option<&Path>) -> Result<ExitCode> {
         config.validate().with_context(|| format!("arm {arm}"))?;
     }
     let stop = crate::distributed::stop_flag(args.parent_pid)?;
-    let mut emulators = Vec::with_capacity(2);
-    for (arm, (config, model)) in configs.into_iter().zip(models).enumerate() {
-        let emulator = Emulator::start_with_arm(config, model)
-            .with_context(|| format!("cannot start arm {arm}'s controller"))?;
-        emulators.push(emulator);
+    // The controllers' threads real-time, as on a real controller (inherited by the threads
+    // their servers start for each connection).
+    let (started, refused) = crate::priority::start_realtime(crate::priority::EMULATOR, || {
+        let mut emulators = Vec::with_capacity(2);
+        for (arm, (config, model)) in configs.into_iter().zip(models).enumerate() {
+            let emulator = Emulator::start_with_arm(config, model)
+                .with_context(|| format!("cannot start arm {arm}'s controller"))?;
+            emulators.push(emulator);
+        }
+        anyhow::Ok(emulators)
+    })
+    .context("the controllers' threads")?;
+    let emulators = started?;
+    if let Some(e) = refused {
+        eprintln!(
+            "lac ur-sim: the controllers run at normal priority ({e}); run as root or with CAP_SYS_NICE for real-time scheduling"
+        );
     }
     for (arm, e) in emulators.iter().enumerate() {
         print(format_args!(
