@@ -252,11 +252,18 @@ fn check_episode(path: &Path, seed: u64, scenario: &str, episode_steps: u64) -> 
     assert_eq!(episode["scenario"], scenario);
     assert_eq!(episode["policy"], "scripted");
     assert_eq!(episode["format"], "lac-record/1");
-    let commit = &episode["git_commit"];
-    assert!(
-        commit == "unknown"
-            || (commit.len() == 40 && commit.chars().all(|c| c.is_ascii_hexdigit())),
-        "{commit}"
+    // The commit the binary was built from: this checkout's, or "unknown" outside git.
+    let head = Command::new("git")
+        .args(["rev-parse", "HEAD"])
+        .current_dir(workspace_root())
+        .output()
+        .ok()
+        .filter(|o| o.status.success())
+        .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_owned());
+    assert_eq!(
+        episode["git_commit"],
+        head.as_deref().unwrap_or("unknown"),
+        "the recording's commit"
     );
     // The config is complete in itself: the extended file's keys with the override.
     let config = &episode["config"];
