@@ -97,7 +97,7 @@ fn episode(
     });
     // The controllers' threads real-time, below the bridge's, as on a real controller; the
     // threads their servers start for each connection inherit it.
-    let (pair, _) = crate::priority::start_realtime(crate::priority::EMULATOR, || {
+    let (pair, _) = crate::priority::run_realtime(crate::priority::EMULATOR, || {
         CoupledPair::start(&env.scene, &object, &hole, seed, configs)
     })
     .context("the emulated controllers' threads")?;
@@ -113,17 +113,15 @@ fn episode(
         Link::connect(pair.emulators[0].arm_addrs(), client)?,
         Link::connect(pair.emulators[1].arm_addrs(), client)?,
     ];
-    let realtime = crate::priority::realtime(crate::priority::BRIDGE).is_ok();
-    let report = run_episode(
-        &mut links,
-        params.clone(),
-        active,
-        &RunOptions::default(),
-        observe,
-    );
-    if realtime {
-        crate::priority::normal()?;
-    }
+    let (report, _) = crate::priority::run_realtime(crate::priority::BRIDGE, || {
+        run_episode(
+            &mut links,
+            params.clone(),
+            active,
+            &RunOptions::default(),
+            observe,
+        )
+    })?;
     let report = report?;
     if let Some(fault) = pair.view.fault() {
         anyhow::bail!("the emulated scene failed: {fault}");

@@ -16,24 +16,22 @@ pub const BRIDGE: i32 = 80;
 /// (the bridge computes for well under a period and then waits on the controllers).
 pub const EMULATOR: i32 = 70;
 
-/// Runs `start` on the calling thread under `SCHED_FIFO` at `priority`, so that every thread it
-/// starts inherits that policy (and every thread those start), then returns the calling thread
-/// to normal scheduling. Where real-time scheduling is refused, `start` runs at normal priority
-/// and the refusal comes back beside its result.
+/// Runs `f` on the calling thread under `SCHED_FIFO` at `priority`, then returns the thread
+/// to normal scheduling. Every thread `f` starts inherits the policy (and every thread those
+/// start), so this serves both to run a loop real-time and to start real-time threads. Where
+/// real-time scheduling is refused, `f` runs at normal priority and the refusal comes back
+/// beside its result.
 ///
 /// # Errors
-/// The calling thread could not return to normal scheduling (what `start` returned is dropped).
-pub fn start_realtime<T>(
-    priority: i32,
-    start: impl FnOnce() -> T,
-) -> io::Result<(T, Option<io::Error>)> {
+/// The calling thread could not return to normal scheduling (what `f` returned is dropped).
+pub fn run_realtime<T>(priority: i32, f: impl FnOnce() -> T) -> io::Result<(T, Option<io::Error>)> {
     match realtime(priority) {
         Ok(()) => {
-            let started = start();
+            let done = f();
             normal()?;
-            Ok((started, None))
+            Ok((done, None))
         }
-        Err(refused) => Ok((start(), Some(refused))),
+        Err(refused) => Ok((f(), Some(refused))),
     }
 }
 

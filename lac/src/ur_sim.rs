@@ -114,7 +114,7 @@ pub fn run(args: &UrSimArgs, config: Option<&Path>) -> Result<ExitCode> {
     let stop = crate::distributed::stop_flag(args.parent_pid)?;
     // The controllers' threads real-time, as on a real controller (inherited by the threads
     // their servers start for each connection).
-    let (started, refused) = crate::priority::start_realtime(crate::priority::EMULATOR, || {
+    let (started, refused) = crate::priority::run_realtime(crate::priority::EMULATOR, || {
         let mut emulators = Vec::with_capacity(2);
         for (arm, (config, model)) in configs.into_iter().zip(models).enumerate() {
             let emulator = Emulator::start_with_arm(config, model)
