@@ -236,6 +236,8 @@ fn report_evaluates_the_runs_it_finds_and_says_what_is_missing() {
     let runs = scratch.0.join("runs");
     fake_run(&runs, "lac", 1, true);
     fake_run(&runs, "lac", 2, false);
+    // The project's recipe's LAC, a curve without a checkpoint: drawn, not evaluated.
+    fake_run(&runs, "lac-bridge-materials", 1, false);
     let out = scratch.0.join("results");
     let output = lac(&[
         "report",
@@ -264,7 +266,10 @@ fn report_evaluates_the_runs_it_finds_and_says_what_is_missing() {
             "LAC w/ fixed Imp",
             "LAC w/o LSTM",
             "LAC trained with hole errors",
-            "LAC with the planner's search"
+            "LAC with the planner's search",
+            "LAC, project recipe",
+            "LAC w/ fixed Imp, project recipe",
+            "LAC w/o LSTM, project recipe"
         ],
         "the paper's five, in its order, then what goes beyond it"
     );
@@ -325,6 +330,18 @@ fn report_evaluates_the_runs_it_finds_and_says_what_is_missing() {
         md.contains("not tested: no checkpoint of LAC w/ fixed Imp"),
         "{md}"
     );
+    // The project's recipe has its own LAC and ablations; none of them is evaluated here.
+    assert!(
+        md.contains(
+            "| V.B, hole error, project recipe | LAC succeeds in at least 18 of 20 trials with a \
+             1-5 mm hole-centre error. | - | not tested: no checkpoint of LAC, project recipe |"
+        ),
+        "{md}"
+    );
+    assert_eq!(algorithms[7]["runs"].as_array().map(Vec::len), Some(1));
+    for a in &algorithms[8..] {
+        assert_eq!(a["runs"].as_array().map(Vec::len), Some(0), "{a}");
+    }
     assert!(
         md.contains("(18/20)"),
         "the paper's hole-error successes beside ours: {md}"
@@ -355,6 +372,7 @@ fn report_evaluates_the_runs_it_finds_and_says_what_is_missing() {
     for figure in [
         "training-return",
         "training-success",
+        "recipe-training-success",
         "nominal-depth",
         "nominal-force",
     ] {
@@ -369,6 +387,13 @@ fn report_evaluates_the_runs_it_finds_and_says_what_is_missing() {
     let svg = std::fs::read_to_string(out.join("figures/training-success.svg")).expect("svg");
     assert!(svg.contains("LAC (2 seeds)"), "LAC's band in the legend");
     assert!(!svg.contains("planner"), "a second copy of LAC's curve");
+    assert!(
+        !svg.contains("recipe"),
+        "the recipe's curves have a figure of their own"
+    );
+    let svg =
+        std::fs::read_to_string(out.join("figures/recipe-training-success.svg")).expect("svg");
+    assert!(svg.contains("LAC, project recipe (1 seed)"), "{svg}");
 }
 
 #[test]

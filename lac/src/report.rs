@@ -11,8 +11,12 @@
 //! under `<out>/runs/` in that layout, curves and policies, so that it can be made again from
 //! the results folder alone (`lac report --runs results/runs`). An
 //! algorithm without runs is reported as not trained, never left out silently. Beside them, and
-//! in none of the paper's claims, LAC trained with hole errors (`lac-hole-error.toml`) and LAC's
-//! own checkpoints under the planner's spiral search (`lac-search.toml`).
+//! in none of the paper's training claims, LAC trained with hole errors (`lac-hole-error.toml`),
+//! LAC's own checkpoints under the planner's spiral search (`lac-search.toml`), and the project's
+//! recipe: LAC and its two ablations trained across the materials with the wrists' F_env, hole
+//! errors and the spiral search (`lac-bridge-materials*.toml`), evaluated with the axial search
+//! (`lac-bridge-axial*.toml`). The paper's test claims (nominal, V.B) are checked on both
+//! recipes, each LAC against its own ablations.
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -39,19 +43,65 @@ const ALGORITHMS: [(&str, &str); 5] = [
 ];
 
 /// Beyond the paper: variants it does not train, reported beside its five but in none of its
-/// claims; the third field names the config whose runs (`run.name`) a variant evaluates instead
-/// of its own (the search is a planner change: it runs LAC's checkpoints).
-const BEYOND: [(&str, &str, Option<&str>); 2] = [
+/// training claims; the third field names the config whose runs (`run.name`) a variant
+/// evaluates instead of its own (the search is a planner change: it runs LAC's checkpoints; the
+/// axial search is one too, and runs the checkpoints trained across the materials).
+const BEYOND: [(&str, &str, Option<&str>); 5] = [
     ("LAC trained with hole errors", "lac-hole-error.toml", None),
     (
         "LAC with the planner's search",
         "lac-search.toml",
         Some("lac.toml"),
     ),
+    (
+        RECIPE_LAC,
+        "lac-bridge-axial.toml",
+        Some("lac-bridge-materials.toml"),
+    ),
+    (
+        "LAC w/ fixed Imp, project recipe",
+        "lac-bridge-axial-fixed-imp.toml",
+        Some("lac-bridge-materials-fixed-imp.toml"),
+    ),
+    (
+        "LAC w/o LSTM, project recipe",
+        "lac-bridge-axial-no-lstm.toml",
+        Some("lac-bridge-materials-no-lstm.toml"),
+    ),
 ];
+
+/// The name of LAC under the project's recipe (`lac-bridge-axial.toml`).
+const RECIPE_LAC: &str = "LAC, project recipe";
+
+/// LAC and the two ablations the paper tests for generalisation (V.B), under one recipe.
+#[derive(Debug, Clone, Copy)]
+struct Family {
+    /// LAC, LAC w/ fixed Imp, LAC w/o LSTM, by their names in the report.
+    names: [&'static str; 3],
+    /// Which recipe, `None` for the paper's own.
+    recipe: Option<&'static str>,
+}
 
 /// The algorithms the paper tests for generalisation (V.B): LAC and its two ablations.
 const GENERALISATION: [&str; 3] = ["LAC", "LAC w/ fixed Imp", "LAC w/o LSTM"];
+
+/// The paper's tests are checked twice: on the paper's recipe, and on the project's (trained
+/// across the materials with the wrists' F_env, hole errors and the spiral search, evaluated
+/// with the axial search), where all three are trained and evaluated the same way.
+const FAMILIES: [Family; 2] = [
+    Family {
+        names: GENERALISATION,
+        recipe: None,
+    },
+    Family {
+        names: [
+            RECIPE_LAC,
+            "LAC w/ fixed Imp, project recipe",
+            "LAC w/o LSTM, project recipe",
+        ],
+        recipe: Some("project recipe"),
+    },
+];
 
 /// The paper's hole-error successes of 20 (V.B, first scenario).
 fn paper_hole_successes(algorithm: &str) -> Option<u32> {
@@ -438,16 +488,27 @@ fn write_figures(
             format!("{} ({n} seed{})", a.name, if n == 1 { "" } else { "s" })
         })
         .collect();
-    for (stem, title, axis, success) in [
+    // The project's recipe gets figures of its own: one chart of ten bands would reuse colours.
+    let in_recipe = |a: &AlgorithmResult| FAMILIES[1].names.contains(&a.name);
+    for (recipe, stem, title, axis, success) in [
         (
+            false,
             "training-return",
             "Mean evaluation return during training (mean ± std over seeds)",
             "mean evaluation return",
             false,
         ),
         (
+            false,
             "training-success",
             "Evaluation success during training (mean ± std over seeds)",
+            "evaluation success (%)",
+            true,
+        ),
+        (
+            true,
+            "recipe-training-success",
+            "The project's recipe: evaluation success during training (mean ± std over seeds)",
             "evaluation success (%)",
             true,
         ),
@@ -458,7 +519,9 @@ fn write_figures(
             // A variant that runs another's checkpoints (the search runs LAC's) trained as that
             // one did: its curve would be drawn over the other's.
             .filter(|(i, a)| {
-                !a.return_band.is_empty() && !results[..*i].iter().any(|b| b.run_name == a.run_name)
+                in_recipe(a) == recipe
+                    && !a.return_band.is_empty()
+                    && !results[..*i].iter().any(|b| b.run_name == a.run_name)
             })
             .map(|(i, a)| Band {
                 label: &labels[i],
@@ -545,6 +608,8 @@ enum Verdict {
 struct Claim {
     /// Where it is from.
     section: &'static str,
+    /// The recipe it is checked on, `None` for the paper's.
+    recipe: Option<&'static str>,
     /// The claim, as the paper makes it.
     claim: String,
     /// Our numbers behind the verdict.
@@ -606,18 +671,11 @@ fn claims(results: &[AlgorithmResult], cfg: &Config) -> Vec<Claim> {
             .collect();
         (!missing.is_empty()).then(|| format!("no training curve of {}", missing.join(", ")))
     };
-    let eval_missing = |names: &[&str]| -> Option<String> {
-        let missing: Vec<&str> = names
-            .iter()
-            .copied()
-            .filter(|n| by(n).is_none_or(|a| !a.evaluated()))
-            .collect();
-        (!missing.is_empty()).then(|| format!("no checkpoint of {}", missing.join(", ")))
-    };
     let mut out = Vec::new();
     let mut push = |section, claim: &str, ours: String, v: Verdict| {
         out.push(Claim {
             section,
+            recipe: None,
             claim: claim.to_owned(),
             ours,
             verdict: v,
@@ -745,6 +803,35 @@ fn claims(results: &[AlgorithmResult], cfg: &Config) -> Vec<Claim> {
         v,
     );
 
+    for family in &FAMILIES {
+        test_claims(results, cfg, family, &mut out);
+    }
+    out
+}
+
+/// The paper's claims about its tests (nominal, V.B) for one family: its LAC and two ablations.
+fn test_claims(results: &[AlgorithmResult], cfg: &Config, family: &Family, out: &mut Vec<Claim>) {
+    let by = |name: &str| results.iter().find(|a| a.name == name);
+    let [lac_name, fixed_name, _] = family.names;
+    let lac = by(lac_name);
+    let eval_missing = |names: &[&str]| -> Option<String> {
+        let missing: Vec<&str> = names
+            .iter()
+            .copied()
+            .filter(|n| by(n).is_none_or(|a| !a.evaluated()))
+            .collect();
+        (!missing.is_empty()).then(|| format!("no checkpoint of {}", missing.join(", ")))
+    };
+    let mut push = |section, claim: &str, ours: String, v: Verdict| {
+        out.push(Claim {
+            section,
+            recipe: family.recipe,
+            claim: claim.to_owned(),
+            ours,
+            verdict: v,
+        });
+    };
+
     // Nominal: the issue's floor, 20/20 (the paper's simulated test succeeds).
     let (ours, v) = match lac.and_then(|a| a.scenario("nominal")) {
         Some(s) => (
@@ -753,7 +840,7 @@ fn claims(results: &[AlgorithmResult], cfg: &Config) -> Vec<Claim> {
         ),
         None => (
             String::new(),
-            Verdict::Untested("no checkpoint of LAC".into()),
+            Verdict::Untested(format!("no checkpoint of {lac_name}")),
         ),
     };
     push(
@@ -764,7 +851,8 @@ fn claims(results: &[AlgorithmResult], cfg: &Config) -> Vec<Claim> {
     );
 
     // Hole error (V.B, first scenario).
-    let hole: Vec<(&str, Option<&Summary>)> = GENERALISATION
+    let hole: Vec<(&str, Option<&Summary>)> = family
+        .names
         .iter()
         .map(|n| (*n, by(n).and_then(|a| a.scenario("hole-error"))))
         .collect();
@@ -775,7 +863,7 @@ fn claims(results: &[AlgorithmResult], cfg: &Config) -> Vec<Claim> {
         ),
         None => (
             String::new(),
-            Verdict::Untested("no checkpoint of LAC".into()),
+            Verdict::Untested(format!("no checkpoint of {lac_name}")),
         ),
     };
     push(
@@ -796,7 +884,7 @@ fn claims(results: &[AlgorithmResult], cfg: &Config) -> Vec<Claim> {
         })
         .collect::<Vec<_>>()
         .join(", ");
-    let (v_most, v_force) = match eval_missing(&GENERALISATION) {
+    let (v_most, v_force) = match eval_missing(&family.names) {
         Some(m) => (Verdict::Untested(m.clone()), Verdict::Untested(m)),
         None => {
             let s: Vec<&Summary> = hole.iter().map(|h| h.1.expect("evaluated")).collect();
@@ -870,7 +958,7 @@ fn claims(results: &[AlgorithmResult], cfg: &Config) -> Vec<Claim> {
             )
         }
         None => {
-            let m = Verdict::Untested("no checkpoint of LAC".into());
+            let m = Verdict::Untested(format!("no checkpoint of {lac_name}"));
             (String::new(), m.clone(), m)
         }
     };
@@ -886,13 +974,14 @@ fn claims(results: &[AlgorithmResult], cfg: &Config) -> Vec<Claim> {
         ours,
         v_steps,
     );
-    let (ours, v) = match eval_missing(&GENERALISATION) {
+    let (ours, v) = match eval_missing(&family.names) {
         Some(m) => (String::new(), Verdict::Untested(m)),
         None => {
             let mut lowest = true;
             let mut parts = Vec::new();
             for m in &materials {
-                let f: Vec<f64> = GENERALISATION
+                let f: Vec<f64> = family
+                    .names
                     .iter()
                     .map(|n| {
                         by(n)
@@ -926,10 +1015,7 @@ fn claims(results: &[AlgorithmResult], cfg: &Config) -> Vec<Claim> {
         v,
     );
     let stiff: Vec<&String> = materials.iter().filter(|m| m.contains(":kl_")).collect();
-    let (ours, v) = match (
-        by("LAC w/ fixed Imp").filter(|a| a.evaluated()),
-        stiff.is_empty(),
-    ) {
+    let (ours, v) = match (by(fixed_name).filter(|a| a.evaluated()), stiff.is_empty()) {
         (Some(a), false) => {
             let s: Vec<&Summary> = stiff.iter().filter_map(|m| a.scenario(m)).collect();
             (
@@ -954,7 +1040,7 @@ fn claims(results: &[AlgorithmResult], cfg: &Config) -> Vec<Claim> {
         }
         (None, _) => (
             String::new(),
-            Verdict::Untested("no checkpoint of LAC w/ fixed Imp".into()),
+            Verdict::Untested(format!("no checkpoint of {fixed_name}")),
         ),
         (_, true) => (
             String::new(),
@@ -967,7 +1053,6 @@ fn claims(results: &[AlgorithmResult], cfg: &Config) -> Vec<Claim> {
         ours,
         v,
     );
-    out
 }
 
 /// What the markdown is made of.
@@ -1109,10 +1194,13 @@ fn markdown(c: &Page<'_>) -> String {
             Verdict::DoesNotHold => "**no**".to_owned(),
             Verdict::Untested(why) => format!("not tested: {why}"),
         };
+        let section = match claim.recipe {
+            Some(r) => format!("{}, {r}", claim.section),
+            None => claim.section.to_owned(),
+        };
         let _ = writeln!(
             m,
-            "| {} | {} | {} | {v} |",
-            claim.section,
+            "| {section} | {} | {} | {v} |",
             claim.claim,
             if claim.ours.is_empty() {
                 "-"
@@ -1130,6 +1218,23 @@ fn markdown(c: &Page<'_>) -> String {
          ![training return](figures/training-return.png)\n\n\
          ![training success](figures/training-success.png)\n"
     );
+    let recipe_curves = c
+        .results
+        .iter()
+        .any(|a| FAMILIES[1].names.contains(&a.name) && !a.return_band.is_empty());
+    if recipe_curves {
+        let _ = writeln!(
+            m,
+            "The project's recipe (not in the paper): LAC and the two ablations trained across \
+             the materials' mounts, on F_env as the wrists estimate it, with F_max over 10 ms, \
+             the planner's spiral search and the hole 1-5 mm off in half of the episodes \
+             (`lac-bridge-materials*.toml`), then evaluated with the axial search \
+             (`lac-bridge-axial*.toml`). The paper's test claims above are checked on it too, \
+             each row marked \"project recipe\"; the training claims are the paper's five \
+             algorithms' alone.\n\n\
+             ![recipe training success](figures/recipe-training-success.png)\n"
+        );
+    }
 
     let _ = writeln!(m, "## Nominal test (paper V.A, Figs. 7 and 8)\n");
     let _ = writeln!(
@@ -1472,6 +1577,80 @@ mod tests {
         {
             assert!(matches!(c.verdict, Verdict::Untested(_)), "{c:?}");
         }
+    }
+
+    #[test]
+    fn each_recipe_is_judged_on_its_own_lac_and_ablations() {
+        let cfg = config();
+        let material_runs = |successes: usize, force: f64| -> Vec<(String, Summary)> {
+            cfg.sim
+                .materials
+                .iter()
+                .map(|m| {
+                    (
+                        format!("material:{}", m.name),
+                        summary(successes, force, 60.0),
+                    )
+                })
+                .collect()
+        };
+        let evaluated = |name: &'static str, hole: usize, force: f64| {
+            let mut s = vec![
+                ("nominal".to_owned(), summary(20, force, 50.0)),
+                ("hole-error".to_owned(), summary(hole, force, 70.0)),
+            ];
+            s.extend(material_runs(20, force));
+            algorithm(name, &[1.0, 2.0], &s)
+        };
+        let [recipe_lac, recipe_fixed, recipe_nolstm] = FAMILIES[1].names;
+        // The paper's LAC fails its hole-error test; the recipe's LAC passes, at a lower force
+        // than the recipe's ablations.
+        let results = vec![
+            evaluated("LAC", 10, 40.0),
+            evaluated("LAC w/ fixed Imp", 15, 30.0),
+            evaluated("LAC w/o LSTM", 12, 35.0),
+            evaluated(recipe_lac, 19, 20.0),
+            evaluated(recipe_fixed, 17, 25.0),
+            evaluated(recipe_nolstm, 16, 30.0),
+        ];
+        let claims = claims(&results, &cfg);
+        let of = |recipe: Option<&str>, start: &str| -> Verdict {
+            claims
+                .iter()
+                .find(|c| c.recipe == recipe && c.claim.starts_with(start))
+                .unwrap_or_else(|| panic!("no claim {start:?} for {recipe:?}"))
+                .verdict
+                .clone()
+        };
+        let recipe = FAMILIES[1].recipe;
+        for start in ["LAC succeeds in at least 18", "LAC's maximum contact"] {
+            assert_eq!(of(None, start), Verdict::DoesNotHold, "{start}");
+            assert_eq!(of(recipe, start), Verdict::Holds, "{start}");
+        }
+        assert_eq!(of(recipe, "LAC completes"), Verdict::Holds);
+        assert_eq!(of(recipe, "LAC has the lowest"), Verdict::Holds);
+        // The training claims are the paper's five algorithms' alone.
+        assert!(
+            claims
+                .iter()
+                .filter(|c| c.recipe.is_some())
+                .all(|c| !c.section.contains("Fig. 6"))
+        );
+
+        // Without the recipe's ablations its comparisons say what is missing.
+        let lac_only: Vec<AlgorithmResult> = results
+            .into_iter()
+            .filter(|a| a.name != recipe_fixed && a.name != recipe_nolstm)
+            .collect();
+        let claims = super::claims(&lac_only, &cfg);
+        let missing = claims
+            .iter()
+            .find(|c| c.recipe == recipe && c.claim.starts_with("LAC's maximum contact"))
+            .expect("the recipe's force claim");
+        assert!(
+            matches!(&missing.verdict, Verdict::Untested(w) if w.contains(recipe_fixed)),
+            "{missing:?}"
+        );
     }
 
     #[test]
