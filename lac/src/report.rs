@@ -54,24 +54,28 @@ const BEYOND: [(&str, &str, Option<&str>); 5] = [
         Some("lac.toml"),
     ),
     (
-        RECIPE_LAC,
+        RECIPE[0],
         "lac-bridge-axial.toml",
         Some("lac-bridge-materials.toml"),
     ),
     (
-        "LAC w/ fixed Imp, project recipe",
+        RECIPE[1],
         "lac-bridge-axial-fixed-imp.toml",
         Some("lac-bridge-materials-fixed-imp.toml"),
     ),
     (
-        "LAC w/o LSTM, project recipe",
+        RECIPE[2],
         "lac-bridge-axial-no-lstm.toml",
         Some("lac-bridge-materials-no-lstm.toml"),
     ),
 ];
 
-/// The name of LAC under the project's recipe (`lac-bridge-axial.toml`).
-const RECIPE_LAC: &str = "LAC, project recipe";
+/// LAC, LAC w/ fixed Imp and LAC w/o LSTM under the project's recipe, by their report names.
+const RECIPE: [&str; 3] = [
+    "LAC, project recipe",
+    "LAC w/ fixed Imp, project recipe",
+    "LAC w/o LSTM, project recipe",
+];
 
 /// LAC and the two ablations the paper tests for generalisation (V.B), under one recipe.
 #[derive(Debug, Clone, Copy)]
@@ -94,11 +98,7 @@ const FAMILIES: [Family; 2] = [
         recipe: None,
     },
     Family {
-        names: [
-            RECIPE_LAC,
-            "LAC w/ fixed Imp, project recipe",
-            "LAC w/o LSTM, project recipe",
-        ],
+        names: RECIPE,
         recipe: Some("project recipe"),
     },
 ];
