@@ -989,6 +989,11 @@ fn bridge_runs_an_episode_on_ur_sim_and_prints_its_report() {
         checkpoint.to_str().expect("utf-8 path"),
         "--record",
         recordings.to_str().expect("utf-8 path"),
+        // The freshness stop is the fault test's and the safety tests' to assert. Here the
+        // host's preemption must not end the episode: a 55 ms stall tripped the default 50 ms
+        // limit in CI.
+        "--max-state-age-ms",
+        "1000",
     ]);
     let report: serde_json::Value =
         serde_json::from_str(&bridge.line()).expect("one JSON line per episode");
@@ -1122,6 +1127,10 @@ fn bridge_fetches_signed_weights_swaps_a_newer_policy_live_and_reports_on_zenoh(
         public.to_str().expect("utf-8 path"),
         "--connect",
         &endpoint,
+        // Not the freshness limiter's test: a 55 ms host stall tripped the default 50 ms limit
+        // in CI and ended this episode before its time limit.
+        "--max-state-age-ms",
+        "1000",
     ]);
     // Running on the fetched version 1.
     let first = bridge_telemetry(&telemetry);

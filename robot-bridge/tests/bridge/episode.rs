@@ -54,10 +54,14 @@ fn rig(env: &EnvParams) -> Rig {
     }
 }
 
-/// Reads time out at 50 ms: the freshness limit.
+/// The freshness limit in these tests, s. The shipped 50 ms is the safety tests' to check;
+/// here the host's preemption must not end an episode (a 55 ms stall tripped 50 ms in CI).
+const TEST_MAX_STATE_AGE: f64 = 1.0;
+
+/// Reads time out at the freshness limit.
 fn client_config() -> ClientConfig {
     ClientConfig {
-        read_timeout: Duration::from_millis(50),
+        read_timeout: Duration::from_secs_f64(TEST_MAX_STATE_AGE),
         ..ClientConfig::default()
     }
 }
@@ -73,7 +77,7 @@ const TEST_F_MAX: f64 = 250.0;
 /// step. Estimates of 20-26 N were logged with the peg in free air (exact force 0), and one of
 /// 103 N ended an episode at a 100 N limit (3 of 9 runs with trainings in the background).
 fn control_params(env: &EnvParams) -> ControlParams {
-    let mut p = ControlParams::from_env(env, &env.target_center, 0.0, 0.05, false);
+    let mut p = ControlParams::from_env(env, &env.target_center, 0.0, TEST_MAX_STATE_AGE, false);
     p.task.f_max = TEST_F_MAX;
     p.limits.max_contact_force = TEST_F_MAX;
     p
@@ -253,7 +257,7 @@ fn a_dry_run_computes_every_cycle_and_commands_nothing() {
     let env = shipped_env();
     let mut rig = rig(&env);
     let (_swapper, mut active) = swap_channel(fresh_policy(&env, 1), 1);
-    let params = ControlParams::from_env(&env, &env.target_center, 0.0, 0.05, true);
+    let params = ControlParams::from_env(&env, &env.target_center, 0.0, TEST_MAX_STATE_AGE, true);
     let start = rig.view.peg_pose();
     let mut decisions = Vec::new();
     let options = RunOptions {
@@ -292,7 +296,7 @@ fn a_loop_that_stalled_acts_on_the_newest_states_not_on_the_queue() {
     let env = shipped_env();
     let mut rig = rig(&env);
     let (_swapper, mut active) = swap_channel(fresh_policy(&env, 1), 1);
-    let params = ControlParams::from_env(&env, &env.target_center, 0.0, 0.05, true);
+    let params = ControlParams::from_env(&env, &env.target_center, 0.0, TEST_MAX_STATE_AGE, true);
     let options = RunOptions {
         max_cycles: Some(60),
         ..RunOptions::default()
