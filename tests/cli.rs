@@ -236,6 +236,21 @@ fn report_evaluates_the_runs_it_finds_and_says_what_is_missing() {
     let runs = scratch.0.join("runs");
     fake_run(&runs, "lac", 1, true);
     fake_run(&runs, "lac", 2, false);
+    // Seed 1 also has a policy that validation selected (`lac train --select`): the report
+    // evaluates that one, not the last checkpoint.
+    let seed_1 = runs.join("lac/seed-1");
+    let selected = learner::Policy::load(&seed_1.join("learner.safetensors")).expect("policy");
+    std::fs::write(
+        seed_1.join("selected.safetensors"),
+        selected.to_safetensors().expect("bytes"),
+    )
+    .expect("selected");
+    std::fs::write(
+        seed_1.join("selection.csv"),
+        "env_steps,worst_success,mean_success,mean_return,nominal_success,selected\n\
+         5000,0.9,0.9,150.0,0.9,1\n7000,1.0,1.0,170.0,1.0,1\n10000,0.8,0.8,120.0,0.8,0\n",
+    )
+    .expect("selection.csv");
     // The project's recipe's LAC, a curve without a checkpoint: drawn, not evaluated.
     fake_run(&runs, "lac-bridge-materials", 1, false);
     let out = scratch.0.join("results");
@@ -275,6 +290,13 @@ fn report_evaluates_the_runs_it_finds_and_says_what_is_missing() {
     );
     let lac_runs = algorithms[0]["runs"].as_array().expect("runs");
     assert_eq!(lac_runs.len(), 2, "{lac_runs:?}");
+    assert!(
+        lac_runs[0]["checkpoint"]
+            .as_str()
+            .is_some_and(|c| c.ends_with("selected.safetensors")),
+        "{lac_runs:?}"
+    );
+    assert_eq!(lac_runs[0]["selected_env_steps"], 7000, "{lac_runs:?}");
     assert!(
         lac_runs[1]["checkpoint"].is_null(),
         "seed 2 has a curve only"
@@ -325,7 +347,10 @@ fn report_evaluates_the_runs_it_finds_and_says_what_is_missing() {
     // The tables say what is not trained, and which claims could not be tested.
     let md = std::fs::read_to_string(out.join("report.md")).expect("report.md");
     assert!(md.contains("| TD3 | `td3.toml` | not trained"), "{md}");
-    assert!(md.contains("| LAC | `lac.toml` | 1, 2 | 1 |"), "{md}");
+    assert!(
+        md.contains("| LAC | `lac.toml` | 1, 2 | 1 | s1: selected at 7k |"),
+        "{md}"
+    );
     assert!(
         md.contains("not tested: no checkpoint of LAC w/ fixed Imp"),
         "{md}"
@@ -347,7 +372,9 @@ fn report_evaluates_the_runs_it_finds_and_says_what_is_missing() {
         "the paper's hole-error successes beside ours: {md}"
     );
     // The results folder keeps the runs it was made of, and makes the same report alone.
-    assert!(out.join("runs/lac/seed-1/policy.safetensors").is_file());
+    assert!(out.join("runs/lac/seed-1/selected.safetensors").is_file());
+    assert!(out.join("runs/lac/seed-1/selection.csv").is_file());
+    assert!(!out.join("runs/lac/seed-1/policy.safetensors").exists());
     assert!(out.join("runs/lac/seed-2/curve.csv").is_file());
     assert!(!out.join("runs/lac/seed-2/policy.safetensors").exists());
     let again = scratch.0.join("again");
@@ -369,6 +396,10 @@ fn report_evaluates_the_runs_it_finds_and_says_what_is_missing() {
         "the same numbers from the kept policies"
     );
     assert_eq!(second["claims"], report["claims"]);
+    assert_eq!(
+        second["algorithms"][0]["runs"][0]["selected_env_steps"], 7000,
+        "the kept run is still the selected policy"
+    );
     for figure in [
         "training-return",
         "training-success",
@@ -574,6 +605,102 @@ fn train_local_learns_checkpoints_and_resumes() {
     assert_eq!(output.status.code(), Some(0), "{}", stderr(&output));
     let report: serde_json::Value = serde_json::from_str(&stdout(&output)).expect("JSON");
     assert_eq!(report["trials"], 2, "{report}");
+}
+
+#[test]
+fn train_local_select_keeps_the_policy_that_validates_best() {
+    let scratch = Scratch::new("select");
+    let config = scratch.edited_config_lines(&[
+        ("actor_hidden =", "actor_hidden = [32, 32]"),
+        ("critic_hidden =", "critic_hidden = [32, 32]"),
+        ("batch_size =", "batch_size = 16"),
+        ("replay_capacity =", "replay_capacity = 2000"),
+        ("warmup_steps =", "warmup_steps = 60"),
+    ]);
+    let out = scratch.0.join("run");
+    let config = config.to_str().expect("utf-8 path");
+    let out_s = out.to_str().expect("utf-8 path");
+    let train = |extra: &[&str]| {
+        let mut args = vec![
+            "--config",
+            config,
+            "train",
+            "--local",
+            "--steps",
+            "300",
+            "--eval-every",
+            "100",
+            "--eval-episodes",
+            "1",
+            "--out",
+            out_s,
+        ];
+        args.extend_from_slice(extra);
+        lac(&args)
+    };
+    let output = train(&["--select", "--select-from", "1.5"]);
+    assert_eq!(output.status.code(), Some(1));
+    assert!(
+        stderr(&output).contains("--select-from must be within 0 to 1"),
+        "{}",
+        stderr(&output)
+    );
+    let output = train(&["--select", "--select-from", "0", "--select-episodes", "1"]);
+    assert_eq!(output.status.code(), Some(0), "{}", stderr(&output));
+    let summary: serde_json::Value = serde_json::from_str(&stdout(&output)).expect("JSON");
+    let csv = std::fs::read_to_string(out.join("selection.csv")).expect("selection.csv");
+    let mut lines = csv.lines();
+    assert_eq!(
+        lines.next(),
+        Some(
+            "env_steps,worst_success,mean_success,mean_return,nominal_success,hole-error_success,\
+             material:kl_bl_success,material:kl_bs_success,material:ks_bl_success,\
+             material:ks_bs_success,selected"
+        ),
+        "every test scenario is validated"
+    );
+    let rows: Vec<Vec<f64>> = lines
+        .map(|l| l.split(',').map(|c| c.parse().expect("a number")).collect())
+        .collect();
+    let curve = std::fs::read_to_string(out.join("curve.csv")).expect("curve.csv");
+    assert_eq!(rows.len(), curve.lines().count() - 1, "one per evaluation");
+    // The selected row is the best score, (worst, mean, return) in that order, the later on a
+    // tie; the summary names it.
+    let key = |r: &Vec<f64>| (r[1], r[2], r[3]);
+    let best = rows
+        .iter()
+        .max_by(|a, b| key(a).partial_cmp(&key(b)).expect("finite"))
+        .expect("rows");
+    let selected = rows
+        .iter()
+        .rev()
+        .find(|r| r[10] == 1.0)
+        .expect("a selected row");
+    assert_eq!(selected[0], best[0], "{csv}");
+    assert_eq!(
+        summary["selected_env_steps"].as_f64(),
+        Some(selected[0]),
+        "{summary}"
+    );
+    for r in &rows {
+        let worst = r[4..10].iter().copied().fold(f64::INFINITY, f64::min);
+        assert_eq!(r[1], worst, "{csv}");
+    }
+    let output = lac(&[
+        "--config",
+        config,
+        "eval",
+        "--checkpoint",
+        out.join("selected.safetensors").to_str().expect("utf-8"),
+        "--episodes",
+        "1",
+        "--json",
+    ]);
+    assert_eq!(output.status.code(), Some(0), "{}", stderr(&output));
+    // Validation needs the local trainer.
+    let output = lac(&["--config", config, "train", "--select", "--steps", "10"]);
+    assert_eq!(output.status.code(), Some(2), "{}", stderr(&output));
+    assert!(stderr(&output).contains("--local"), "{}", stderr(&output));
 }
 
 #[test]

@@ -394,6 +394,21 @@ pub struct TrainArgs {
     /// Seed of the evaluation seed set (the same set at every evaluation).
     #[arg(long, default_value_t = 1_000_000)]
     pub eval_seed: u64,
+    /// Keep, beside the last checkpoint, the policy that scores best on a validation set (every
+    /// test scenario, seeds `lac eval` does not use) as `selected.safetensors`, the scores in
+    /// `selection.csv`; validated at the evaluations from --select-from on.
+    #[arg(long, requires = "local")]
+    pub select: bool,
+    /// The fraction of the step budget from which evaluations also validate (0 to 1).
+    #[arg(long, default_value_t = 0.5, requires = "select")]
+    pub select_from: f64,
+    /// Validation episodes per scenario.
+    #[arg(long, default_value_t = 10, requires = "select")]
+    pub select_episodes: usize,
+    /// Seed of the validation seed set (not `lac eval`'s 1000000, so the test seeds stay
+    /// unseen).
+    #[arg(long, default_value_t = 2_000_000, requires = "select")]
+    pub select_seed: u64,
     /// Actor processes of the distributed trainer [default: the cores left after the
     /// learner's, at least 1].
     #[arg(long)]

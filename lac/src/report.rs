@@ -7,7 +7,9 @@
 //! `lac-no-lstm.toml`). A run of one is a directory `<runs>/<run.name>/seed-<N>/` as `lac train`
 //! writes it: its `curve.csv` feeds the training curves, its `learner.safetensors` the
 //! evaluations (nominal, hole error, the four materials: `lac eval`'s scenarios and seeds; a
-//! `policy.safetensors`, the actor alone, does as well). The report keeps what it is made of
+//! `policy.safetensors`, the actor alone, does as well; a `selected.safetensors`, the policy
+//! `lac train --select` validated best, goes first, and the runs table says so). The report
+//! keeps what it is made of
 //! under `<out>/runs/` in that layout, curves and policies, so that it can be made again from
 //! the results folder alone (`lac report --runs results/runs`). An
 //! algorithm without runs is reported as not trained, never left out silently. Beside them, and
@@ -32,6 +34,7 @@ use serde::Serialize;
 use crate::cli::{EvalScenario, ReportArgs};
 use crate::eval::{self, Agent, Episode, Plan, Sink, Summary};
 use crate::plot::{self, Band, BandPoint, Chart, EvalRow, Series, XTicks};
+use crate::select::{self, SELECTED_FILE, SELECTION_CSV};
 
 /// The paper's five algorithms (section V.A) in its order, and their configs.
 const ALGORITHMS: [(&str, &str); 5] = [
@@ -147,6 +150,9 @@ struct Run {
     curve: Option<Vec<EvalRow>>,
     /// Its checkpoint, when it has one.
     checkpoint: Option<PathBuf>,
+    /// The environment steps of the checkpoint when it is the one validation selected
+    /// (`selected.safetensors`, `lac train --select`), not the last.
+    selected_env_steps: Option<u64>,
     /// Environment steps and wall-clock seconds at the curve's last row.
     env_steps: Option<f64>,
     wall_s: Option<f64>,
@@ -384,19 +390,30 @@ fn find_runs(dir: &Path) -> Result<Vec<Run>> {
         } else {
             None
         };
-        let checkpoint = ["learner.safetensors", "policy.safetensors"]
+        let checkpoint = [SELECTED_FILE, "learner.safetensors", "policy.safetensors"]
             .iter()
             .map(|f| path.join(f))
             .find(|c| c.is_file());
         if curve.is_none() && checkpoint.is_none() {
             continue;
         }
+        let selected_env_steps = match &checkpoint {
+            Some(c) if c.ends_with(SELECTED_FILE) => {
+                let csv = path.join(SELECTION_CSV);
+                let at = select::selected_at(&csv)?;
+                Some(at.with_context(|| {
+                    format!("{}: no row selects {}", csv.display(), c.display())
+                })?)
+            }
+            _ => None,
+        };
         let last = curve.as_ref().and_then(|c| c.last().copied());
         runs.push(Run {
             seed,
             dir: path,
             curve,
             checkpoint,
+            selected_env_steps,
             env_steps: last.map(|r| r.env_steps),
             wall_s: last.map(|r| r.wall_s),
         });
@@ -432,7 +449,16 @@ fn keep_runs(dir: &Path, results: &[AlgorithmResult]) -> Result<Option<PathBuf>>
             if let Some(checkpoint) = &run.checkpoint {
                 let policy = learner::Policy::load(checkpoint)
                     .with_context(|| format!("cannot load {}", checkpoint.display()))?;
-                let into = to.join("policy.safetensors");
+                // A selected policy keeps its name and the scores that selected it.
+                let into = if run.selected_env_steps.is_some() {
+                    let (from, into) = (run.dir.join(SELECTION_CSV), to.join(SELECTION_CSV));
+                    std::fs::copy(&from, &into).with_context(|| {
+                        format!("cannot copy {} to {}", from.display(), into.display())
+                    })?;
+                    to.join(SELECTED_FILE)
+                } else {
+                    to.join("policy.safetensors")
+                };
                 std::fs::write(&into, policy.to_safetensors()?)
                     .with_context(|| format!("cannot write {}", into.display()))?;
             }
@@ -618,6 +644,25 @@ struct Claim {
 }
 
 /// The mean of a band's last `n` points (the converged value of a curve).
+/// Which checkpoint of each run the tests evaluated: the last one, or the one validation
+/// selected (`lac train --select`) at the steps given.
+fn checkpoints_evaluated(runs: &[Run]) -> String {
+    let with: Vec<&Run> = runs.iter().filter(|r| r.checkpoint.is_some()).collect();
+    if with.is_empty() {
+        return "-".into();
+    }
+    if with.iter().all(|r| r.selected_env_steps.is_none()) {
+        return "last".into();
+    }
+    with.iter()
+        .map(|r| match r.selected_env_steps {
+            Some(at) => format!("s{}: selected at {:.0}k", r.seed, at as f64 / 1e3),
+            None => format!("s{}: last", r.seed),
+        })
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
 fn tail_mean(band: &[BandPoint], n: usize) -> Option<f64> {
     let tail = &band[band.len().saturating_sub(n)..];
     (!tail.is_empty()).then(|| tail.iter().map(|b| b.mean).sum::<f64>() / tail.len() as f64)
@@ -1127,9 +1172,9 @@ fn markdown(c: &Page<'_>) -> String {
     let _ = writeln!(m, "## The runs\n");
     let _ = writeln!(
         m,
-        "| algorithm | config | seeds with a curve | seeds with a checkpoint | env steps (last evaluation) | wall-clock (s) | evaluation success, mean of the last 5 |"
+        "| algorithm | config | seeds with a curve | seeds with a checkpoint | checkpoint evaluated | env steps (last evaluation) | wall-clock (s) | evaluation success, mean of the last 5 |"
     );
-    let _ = writeln!(m, "| --- | --- | --- | --- | --- | --- | --- |");
+    let _ = writeln!(m, "| --- | --- | --- | --- | --- | --- | --- | --- |");
     for a in c.results {
         let seeds = |f: &dyn Fn(&Run) -> bool| {
             let s: Vec<String> = a
@@ -1168,7 +1213,7 @@ fn markdown(c: &Page<'_>) -> String {
         if a.runs.is_empty() {
             let _ = writeln!(
                 m,
-                "| {name} | `{config}` | not trained: no `{}/{}/seed-<N>/` | - | - | - | - |",
+                "| {name} | `{config}` | not trained: no `{}/{}/seed-<N>/` | - | - | - | - | - |",
                 c.args.runs.display(),
                 a.run_name
             );
@@ -1176,9 +1221,10 @@ fn markdown(c: &Page<'_>) -> String {
         }
         let _ = writeln!(
             m,
-            "| {name} | `{config}` | {} | {} | {} | {} | {} |",
+            "| {name} | `{config}` | {} | {} | {} | {} | {} | {} |",
             seeds(&|r| r.curve.is_some()),
             seeds(&|r| r.checkpoint.is_some()),
+            checkpoints_evaluated(&a.runs),
             list(&|r| r.env_steps),
             list(&|r| r.wall_s),
             tail_mean(&a.success_band, 5).map_or("-".into(), |x| format!("{x:.0} %")),

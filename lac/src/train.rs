@@ -1,7 +1,8 @@
 //! `lac train --local`: one process, the simulated environment and the learner together, no
 //! transport: the baseline for distributed training and the debugging path. It logs every
 //! episode to `episodes.csv`, evaluates the deterministic policy on a fixed seed set every
-//! `--eval-every` environment steps into `curve.csv`, and checkpoints into the run directory.
+//! `--eval-every` environment steps into `curve.csv`, and checkpoints into the run directory;
+//! with `--select`, it also keeps the policy that validates best (`select.rs`).
 
 use std::fmt::Write as _;
 use std::io::Write as _;
@@ -10,18 +11,25 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 use actor::env::{EnvParams, PegInHoleEnv, Scenario};
-use anyhow::{Context, Result};
+use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 use learner::train::learner_file;
 use learner::{LearnerParams, Policy, Trainer, evaluate};
 
 use crate::cli::TrainArgs;
+use crate::select::Selection;
 use crate::{config_file, print};
 
 /// Runs `lac train`.
 pub fn run(args: &TrainArgs, config: Option<&Path>) -> Result<ExitCode> {
     if !args.local {
         return crate::distributed::train(args, config);
+    }
+    if args.select && !(0.0..=1.0).contains(&args.select_from) {
+        bail!(
+            "--select-from must be within 0 to 1 (a fraction of the budget), not {}",
+            args.select_from
+        );
     }
     let path = config_file::locate(config)?;
     let cfg = lac_wire::config::load(&path)?;
@@ -65,6 +73,20 @@ pub fn run(args: &TrainArgs, config: Option<&Path>) -> Result<ExitCode> {
     bar.set_position(trainer.env_steps());
     let started = Instant::now();
     let mut eval_env = PegInHoleEnv::new(env_params);
+    let mut selection = if args.select {
+        let from = (args.select_from * budget as f64).round() as u64;
+        let s = Selection::new(
+            &cfg,
+            &dir,
+            args.select_episodes,
+            args.select_seed,
+            from,
+            resuming,
+        )?;
+        Some(s)
+    } else {
+        None
+    };
     let mut next_eval = (trainer.env_steps() / args.eval_every + 1) * args.eval_every;
     let mut last_eval = None;
     // Past the budget, the running episode is finished: checkpoints are taken between episodes.
@@ -92,6 +114,11 @@ pub fn run(args: &TrainArgs, config: Option<&Path>) -> Result<ExitCode> {
                 args.eval_episodes,
                 args.eval_seed,
             )?;
+            if let Some(s) = &mut selection
+                && s.consider(&mut policy, trainer.env_steps())?
+            {
+                tracing::info!(env_steps = trainer.env_steps(), "selected");
+            }
             let wall = started.elapsed().as_secs_f64();
             writeln!(
                 curve_csv,
@@ -134,6 +161,7 @@ pub fn run(args: &TrainArgs, config: Option<&Path>) -> Result<ExitCode> {
             "wall_s": started.elapsed().as_secs_f64(),
             "eval_success_rate": last_eval.map(|e| e.success_rate),
             "eval_mean_return": last_eval.map(|e| e.mean_reward),
+            "selected_env_steps": selection.as_ref().and_then(Selection::selected_at),
         })
     )?;
     print(format_args!("{summary}"))?;
