@@ -620,14 +620,14 @@ fn train_local_select_keeps_the_policy_that_validates_best() {
     let out = scratch.0.join("run");
     let config = config.to_str().expect("utf-8 path");
     let out_s = out.to_str().expect("utf-8 path");
-    let train = |extra: &[&str]| {
+    let train = |steps: &str, extra: &[&str]| {
         let mut args = vec![
             "--config",
             config,
             "train",
             "--local",
             "--steps",
-            "300",
+            steps,
             "--eval-every",
             "100",
             "--eval-episodes",
@@ -638,14 +638,17 @@ fn train_local_select_keeps_the_policy_that_validates_best() {
         args.extend_from_slice(extra);
         lac(&args)
     };
-    let output = train(&["--select", "--select-from", "1.5"]);
+    let output = train("300", &["--select", "--select-from", "1.5"]);
     assert_eq!(output.status.code(), Some(1));
     assert!(
         stderr(&output).contains("--select-from must be within 0 to 1"),
         "{}",
         stderr(&output)
     );
-    let output = train(&["--select", "--select-from", "0", "--select-episodes", "1"]);
+    let output = train(
+        "300",
+        &["--select", "--select-from", "0", "--select-episodes", "1"],
+    );
     assert_eq!(output.status.code(), Some(0), "{}", stderr(&output));
     let summary: serde_json::Value = serde_json::from_str(&stdout(&output)).expect("JSON");
     let csv = std::fs::read_to_string(out.join("selection.csv")).expect("selection.csv");
@@ -697,6 +700,58 @@ fn train_local_select_keeps_the_policy_that_validates_best() {
         "--json",
     ]);
     assert_eq!(output.status.code(), Some(0), "{}", stderr(&output));
+    // Resuming appends to the scores, the best so far still counting; a file a run left
+    // without its header (stopped before its first validation) starts over with one.
+    let output = train(
+        "450",
+        &[
+            "--resume",
+            "--select",
+            "--select-from",
+            "0",
+            "--select-episodes",
+            "1",
+        ],
+    );
+    assert_eq!(output.status.code(), Some(0), "{}", stderr(&output));
+    let resumed = std::fs::read_to_string(out.join("selection.csv")).expect("selection.csv");
+    assert!(resumed.starts_with(&csv), "{resumed}");
+    assert!(resumed.lines().count() > csv.lines().count(), "{resumed}");
+    assert_eq!(resumed.matches("env_steps,").count(), 1, "{resumed}");
+    let mut running = key(best);
+    for line in resumed.lines().skip(csv.lines().count()) {
+        let r: Vec<f64> = line
+            .split(',')
+            .map(|c| c.parse().expect("a number"))
+            .collect();
+        assert_eq!(
+            r[10] == 1.0,
+            key(&r) >= running,
+            "against the best before: {resumed}"
+        );
+        if r[10] == 1.0 {
+            running = key(&r);
+        }
+    }
+    std::fs::write(out.join("selection.csv"), "").expect("truncate");
+    let output = train(
+        "550",
+        &[
+            "--resume",
+            "--select",
+            "--select-from",
+            "0",
+            "--select-episodes",
+            "1",
+        ],
+    );
+    assert_eq!(output.status.code(), Some(0), "{}", stderr(&output));
+    let restarted = std::fs::read_to_string(out.join("selection.csv")).expect("selection.csv");
+    assert!(
+        restarted.starts_with("env_steps,worst_success,"),
+        "{restarted}"
+    );
+    assert!(restarted.lines().count() >= 2, "{restarted}");
     // Validation needs the local trainer.
     let output = lac(&["--config", config, "train", "--select", "--steps", "10"]);
     assert_eq!(output.status.code(), Some(2), "{}", stderr(&output));

@@ -71,7 +71,8 @@ impl Selection {
         .collect();
         let path = dir.join(SELECTION_CSV);
         let (mut best, mut selected_at) = (None, None);
-        let existing = resuming && path.exists();
+        // A file without its header (a run stopped before its first validation) starts over.
+        let existing = resuming && std::fs::metadata(&path).is_ok_and(|m| m.len() > 0);
         if existing {
             for (steps, score) in read_scores(&path)? {
                 if best.is_none_or(|b| score >= b) {
