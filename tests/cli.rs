@@ -582,6 +582,24 @@ fn train_local_learns_checkpoints_and_resumes() {
         second["updates"].as_u64() > first["updates"].as_u64(),
         "{second} vs {first}"
     );
+    // The curve's wall-clock goes on across the resume: the run's training time.
+    let curve = std::fs::read_to_string(out.join("curve.csv")).expect("curve.csv");
+    let walls: Vec<f64> = curve
+        .lines()
+        .skip(1)
+        .map(|l| {
+            l.split(',')
+                .nth(2)
+                .expect("wall_s")
+                .parse()
+                .expect("seconds")
+        })
+        .collect();
+    assert!(walls.windows(2).all(|w| w[0] <= w[1]), "{curve}");
+    assert!(
+        second["wall_s"].as_f64() >= walls.first().copied(),
+        "{second} vs {curve}"
+    );
     let episodes = std::fs::read_to_string(out.join("episodes.csv")).expect("episodes.csv");
     assert_eq!(
         episodes

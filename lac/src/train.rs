@@ -72,6 +72,16 @@ pub fn run(args: &TrainArgs, config: Option<&Path>) -> Result<ExitCode> {
     );
     bar.set_position(trainer.env_steps());
     let started = Instant::now();
+    // A resumed run's wall-clock goes on from its curve's last row (the time between that row
+    // and the stop is lost), so `wall_s` stays the run's training time.
+    let wall_before = if resuming && dir.join("curve.csv").exists() {
+        crate::plot::read_curve(&dir)?
+            .last()
+            .map_or(0.0, |r| r.wall_s)
+    } else {
+        0.0
+    };
+    let wall = || wall_before + started.elapsed().as_secs_f64();
     let mut eval_env = PegInHoleEnv::new(env_params);
     let mut selection = if args.select {
         let from = (args.select_from * budget as f64).round() as u64;
@@ -119,13 +129,13 @@ pub fn run(args: &TrainArgs, config: Option<&Path>) -> Result<ExitCode> {
             {
                 tracing::info!(env_steps = trainer.env_steps(), "selected");
             }
-            let wall = started.elapsed().as_secs_f64();
+            let wall_s = wall();
             writeln!(
                 curve_csv,
                 "{},{},{:.1},{:.4},{:.4},{:.2}",
                 trainer.env_steps(),
                 trainer.learner().updates(),
-                wall,
+                wall_s,
                 e.success_rate,
                 e.mean_reward,
                 e.mean_steps
@@ -158,7 +168,7 @@ pub fn run(args: &TrainArgs, config: Option<&Path>) -> Result<ExitCode> {
             "env_steps": trainer.env_steps(),
             "updates": trainer.learner().updates(),
             "episodes": trainer.episodes(),
-            "wall_s": started.elapsed().as_secs_f64(),
+            "wall_s": wall(),
             "eval_success_rate": last_eval.map(|e| e.success_rate),
             "eval_mean_return": last_eval.map(|e| e.mean_reward),
             "selected_env_steps": selection.as_ref().and_then(Selection::selected_at),
