@@ -643,7 +643,6 @@ struct Claim {
     verdict: Verdict,
 }
 
-/// The mean of a band's last `n` points (the converged value of a curve).
 /// Which checkpoint of each run the tests evaluated: the last one, or the one validation
 /// selected (`lac train --select`) at the steps given.
 fn checkpoints_evaluated(runs: &[Run]) -> String {
@@ -663,6 +662,7 @@ fn checkpoints_evaluated(runs: &[Run]) -> String {
         .join(", ")
 }
 
+/// The mean of a band's last `n` points (the converged value of a curve).
 fn tail_mean(band: &[BandPoint], n: usize) -> Option<f64> {
     let tail = &band[band.len().saturating_sub(n)..];
     (!tail.is_empty()).then(|| tail.iter().map(|b| b.mean).sum::<f64>() / tail.len() as f64)
