@@ -529,17 +529,21 @@ fn bench_env_prints_env_and_physics_rates_beside_the_bare_scene() {
     );
 }
 
-#[test]
-fn train_local_learns_checkpoints_and_resumes() {
-    let scratch = Scratch::new("train");
-    // Small networks and a short warm-up, so updates run within seconds.
-    let config = scratch.edited_config_lines(&[
+/// `lac.toml` with small networks and a short warm-up, so updates run within seconds.
+fn small_learner_config(scratch: &Scratch) -> PathBuf {
+    scratch.edited_config_lines(&[
         ("actor_hidden =", "actor_hidden = [32, 32]"),
         ("critic_hidden =", "critic_hidden = [32, 32]"),
         ("batch_size =", "batch_size = 16"),
         ("replay_capacity =", "replay_capacity = 2000"),
         ("warmup_steps =", "warmup_steps = 60"),
-    ]);
+    ])
+}
+
+#[test]
+fn train_local_learns_checkpoints_and_resumes() {
+    let scratch = Scratch::new("train");
+    let config = small_learner_config(&scratch);
     let out = scratch.0.join("run");
     let config = config.to_str().expect("utf-8 path");
     let out_s = out.to_str().expect("utf-8 path");
@@ -628,13 +632,7 @@ fn train_local_learns_checkpoints_and_resumes() {
 #[test]
 fn train_local_select_keeps_the_policy_that_validates_best() {
     let scratch = Scratch::new("select");
-    let config = scratch.edited_config_lines(&[
-        ("actor_hidden =", "actor_hidden = [32, 32]"),
-        ("critic_hidden =", "critic_hidden = [32, 32]"),
-        ("batch_size =", "batch_size = 16"),
-        ("replay_capacity =", "replay_capacity = 2000"),
-        ("warmup_steps =", "warmup_steps = 60"),
-    ]);
+    let config = small_learner_config(&scratch);
     let out = scratch.0.join("run");
     let config = config.to_str().expect("utf-8 path");
     let out_s = out.to_str().expect("utf-8 path");
