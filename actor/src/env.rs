@@ -192,6 +192,7 @@ impl EnvParams {
             params.mount_ranges = Some(MountRanges {
                 stiffness: k,
                 damping: b,
+                corner_fraction: cfg.sim.train_mount_corner_fraction,
             });
         }
         params
@@ -215,18 +216,27 @@ impl EnvParams {
     }
 }
 
-/// Ranges of the hole's mount, drawn log-uniformly (a range of width 0 is that value).
+/// Ranges of the hole's mount, drawn log-uniformly (a range of width 0 is that value), or in a
+/// fraction of the draws at their corners.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct MountRanges {
     /// `[min, max]` of the translational stiffness, N/m; `min > 0`.
     pub stiffness: [f64; 2],
     /// `[min, max]` of the translational damping, N·s/m; `min > 0` unless both are 0.
     pub damping: [f64; 2],
+    /// Fraction of the draws, in `[0, 1]`, that take a corner (`sim.train_mount_corner_fraction`).
+    pub corner_fraction: f64,
 }
 
 impl MountRanges {
-    /// One mount: stiffness, then damping, each log-uniform in its range.
+    /// One mount. With `corner_fraction` above 0, one number decides whether this draw is a
+    /// corner and a second picks which of the four; otherwise (and always at 0, so the draws are
+    /// those of plain ranges) stiffness, then damping, each log-uniform in its range.
     pub fn draw(&self, rng: &mut StdRng) -> MountParams {
+        if self.corner_fraction > 0.0 && rng.random::<f64>() < self.corner_fraction {
+            let corner = rng.random_range(0..4usize);
+            return MountParams::new(self.stiffness[corner & 1], self.damping[corner >> 1]);
+        }
         // Both draws happen whatever the widths, so one range's width never shifts the other's.
         let mut log_uniform = |[lo, hi]: [f64; 2]| {
             let u = rng.random::<f64>();

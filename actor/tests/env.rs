@@ -549,6 +549,56 @@ fn training_draws_the_mount_log_uniformly_from_its_ranges() {
 }
 
 #[test]
+fn a_corner_fraction_puts_that_share_of_training_mounts_on_the_ranges_corners() {
+    let mut cfg = config();
+    cfg.sim.train_mount_stiffness = [5e3, 1e5];
+    cfg.sim.train_mount_damping = [50.0, 2000.0];
+    let draws = |cfg: &lac_wire::config::Config| -> Vec<(f64, f64)> {
+        let ranges = EnvParams::training(cfg).mount_ranges.expect("ranges");
+        let mut rng = <rand::rngs::StdRng as rand::SeedableRng>::seed_from_u64(11);
+        (0..400)
+            .map(|_| {
+                let m = ranges.draw(&mut rng);
+                (m.stiffness, m.damping)
+            })
+            .collect()
+    };
+    let corners = [(5e3, 50.0), (1e5, 50.0), (5e3, 2000.0), (1e5, 2000.0)];
+    let plain = draws(&cfg);
+    assert!(plain.iter().all(|m| !corners.contains(m)), "{plain:?}");
+
+    cfg.sim.train_mount_corner_fraction = 1.0;
+    let all = draws(&cfg);
+    for corner in &corners {
+        let n = all.iter().filter(|m| *m == corner).count();
+        // 100 expected of 400; a binomial's 4.5 standard deviations either side.
+        assert!((55..=145).contains(&n), "{corner:?} drawn {n} times of 400");
+    }
+    assert_eq!(all.iter().filter(|m| corners.contains(m)).count(), 400);
+
+    cfg.sim.train_mount_corner_fraction = 0.25;
+    let some = draws(&cfg);
+    let n = some.iter().filter(|m| corners.contains(m)).count();
+    assert!(
+        (60..=140).contains(&n),
+        "{n} corners of 400 at a fraction of 0.25"
+    );
+    for (k, b) in &some {
+        assert!(
+            (5e3..=1e5).contains(k) && (50.0..=2000.0).contains(b),
+            "{k} {b}"
+        );
+    }
+
+    // Episodes draw through the same ranges: a reset's mount is a corner too.
+    cfg.sim.train_mount_corner_fraction = 1.0;
+    let mut env = PegInHoleEnv::new(EnvParams::training(&cfg));
+    env.reset(5).expect("reset");
+    let m = env.setup().expect("an episode").mount;
+    assert!(corners.contains(&(m.stiffness, m.damping)), "{m:?}");
+}
+
+#[test]
 fn f_env_from_the_wrists_is_zero_at_rest_and_the_pegs_inertia_in_free_motion() {
     let mut cfg = config();
     cfg.sim.env_force = lac_wire::config::EnvForce::Wrists;

@@ -430,6 +430,10 @@ pub struct SimConfig {
     /// Range `[min, max]` of the mount damping training episodes draw from, log-uniformly,
     /// N·s/m; contains `mount_damping`.
     pub train_mount_damping: [f64; 2],
+    /// Fraction of training episodes, in `[0, 1]`, whose mount is a corner of those ranges (each
+    /// of stiffness and damping at one end of its range, the four corners equally likely)
+    /// instead of a log-uniform draw. Above 0 it needs a range of non-zero width.
+    pub train_mount_corner_fraction: f64,
     /// What the simulation reports as `F_env`, the observation's force and the wrench `F_max`
     /// is checked against.
     pub env_force: EnvForce,
@@ -759,6 +763,7 @@ fn check_sim(c: &Check<'_>, sim: &SimConfig, task: &TaskConfig) -> Result<(), Co
         mount_damping,
         train_mount_stiffness,
         train_mount_damping,
+        train_mount_corner_fraction,
         env_force: _,
         force_noise_std,
         force_bias,
@@ -804,6 +809,24 @@ fn check_sim(c: &Check<'_>, sim: &SimConfig, task: &TaskConfig) -> Result<(), Co
         train_mount_damping,
         "mount_damping",
         mount_damping,
+    )?;
+    c.range(
+        "train_mount_corner_fraction",
+        train_mount_corner_fraction,
+        closed(0.0, 1.0),
+    )?;
+    let draws = train_mount_stiffness[0] < train_mount_stiffness[1]
+        || train_mount_damping[0] < train_mount_damping[1];
+    c.rule(
+        "train_mount_corner_fraction",
+        train_mount_corner_fraction == 0.0 || draws,
+        || {
+            format!(
+                "= {train_mount_corner_fraction} needs `sim.train_mount_stiffness` or \
+                 `sim.train_mount_damping` to be a range of non-zero width (there are no corners \
+                 to draw)"
+            )
+        },
     )?;
     c.range("force_noise_std", force_noise_std, closed(0.0, 100.0))?;
     c.each("force_bias", &force_bias, closed(-100.0, 100.0))?;
@@ -1219,6 +1242,11 @@ mod tests {
                 "`controller.search_pitch` = 0 is out of range: allowed (0, 0.05]",
             ),
             (
+                "train_mount_corner_fraction =",
+                "train_mount_corner_fraction = 1.5",
+                "`sim.train_mount_corner_fraction` = 1.5 is out of range: allowed [0, 1]",
+            ),
+            (
                 "actor_hidden =",
                 "actor_hidden = [256, 0]",
                 "`sac.actor_hidden[1]` = 0 is out of range: allowed [1, 4096]",
@@ -1266,6 +1294,12 @@ mod tests {
                 "train_mount_damping =",
                 "train_mount_damping = [0.0, 2000.0]",
                 "`sim.train_mount_damping` must start above 0 when it is a range",
+            ),
+            (
+                "train_mount_corner_fraction =",
+                "train_mount_corner_fraction = 0.25",
+                "`sim.train_mount_corner_fraction` = 0.25 needs `sim.train_mount_stiffness` or \
+                 `sim.train_mount_damping` to be a range of non-zero width",
             ),
             (
                 "hole_error_mm =",
@@ -1411,11 +1445,53 @@ mod tests {
                 &materials.sac
             )
         );
+        // The corners recipe differs from the materials one in its training mounts alone, and
+        // its axial test from it in the residual alone.
+        let corners = load_named("lac-bridge-corners.toml");
+        assert_eq!(materials.sim.train_mount_corner_fraction, 0.0);
+        assert_eq!(corners.sim.train_mount_corner_fraction, 0.5);
+        let drawn_alone = SimConfig {
+            train_mount_corner_fraction: 0.0,
+            ..corners.sim.clone()
+        };
+        assert_eq!(
+            (
+                &drawn_alone,
+                &corners.task,
+                &corners.controller,
+                &corners.sac
+            ),
+            (
+                &materials.sim,
+                &materials.task,
+                &materials.controller,
+                &materials.sac
+            )
+        );
+        let corners_axial = load_named("lac-bridge-corners-axial.toml");
+        assert_eq!(
+            (
+                &corners_axial.controller,
+                &corners_axial.task,
+                &corners_axial.sac
+            ),
+            (&axial.controller, &axial.task, &axial.sac)
+        );
+        assert_eq!(corners_axial.sim, corners.sim);
         assert_eq!(lac.controller.search_residual, SearchResidualMode::Full);
-        for c in [&search_hole, &bridge, &materials, &axial] {
+        for c in [
+            &search_hole,
+            &bridge,
+            &materials,
+            &axial,
+            &corners,
+            &corners_axial,
+        ] {
             assert_ne!(c.run.name, lac.run.name);
         }
         assert_ne!(axial.run.name, materials.run.name);
+        assert_ne!(corners.run.name, materials.run.name);
+        assert_ne!(corners_axial.run.name, corners.run.name);
         for c in [&td3, &sac, &fixed, &no_lstm] {
             assert_ne!(c.run.name, lac.run.name);
             assert_eq!(
