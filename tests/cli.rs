@@ -768,6 +768,67 @@ fn train_local_select_keeps_the_policy_that_validates_best() {
         "{restarted}"
     );
     assert!(restarted.lines().count() >= 2, "{restarted}");
+    // Another config's scenarios validate when given (the one the policy will be tested with),
+    // and one whose spaces differ from training's is refused.
+    let stiff = scratch.0.join("stiff.toml");
+    std::fs::write(
+        &stiff,
+        "extends = \"lac.toml\"\n\n[[sim.materials]]\nname = \"stiff\"\n\
+         mount_stiffness = 200000.0\nmount_damping = 100.0\n",
+    )
+    .expect("write stiff.toml");
+    let other = scratch.0.join("other");
+    let output = lac(&[
+        "--config",
+        config,
+        "train",
+        "--local",
+        "--steps",
+        "200",
+        "--eval-every",
+        "100",
+        "--eval-episodes",
+        "1",
+        "--out",
+        other.to_str().expect("utf-8"),
+        "--select",
+        "--select-from",
+        "0",
+        "--select-episodes",
+        "1",
+        "--select-config",
+        stiff.to_str().expect("utf-8"),
+    ]);
+    assert_eq!(output.status.code(), Some(0), "{}", stderr(&output));
+    let csv = std::fs::read_to_string(other.join("selection.csv")).expect("selection.csv");
+    assert!(
+        csv.starts_with(
+            "env_steps,worst_success,mean_success,mean_return,nominal_success,\
+             hole-error_success,material:stiff_success,selected\n"
+        ),
+        "{csv}"
+    );
+    let fixed = scratch.0.join("fixed.toml");
+    std::fs::write(
+        &fixed,
+        "extends = \"lac.toml\"\n\n[controller]\nouter_impedance = \"fixed\"\n",
+    )
+    .expect("write fixed.toml");
+    let output = train(
+        "550",
+        &[
+            "--resume",
+            "--select",
+            "--select-config",
+            fixed.to_str().expect("utf-8"),
+        ],
+    );
+    assert_eq!(output.status.code(), Some(1), "{}", stderr(&output));
+    assert!(
+        stderr(&output).contains("are not the training config's"),
+        "{}",
+        stderr(&output)
+    );
     // Validation needs the local trainer.
     let output = lac(&["--config", config, "train", "--select", "--steps", "10"]);
     assert_eq!(output.status.code(), Some(2), "{}", stderr(&output));

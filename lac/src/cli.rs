@@ -409,6 +409,12 @@ pub struct TrainArgs {
     /// unseen).
     #[arg(long, default_value_t = 2_000_000, requires = "select")]
     pub select_seed: u64,
+    /// The config whose test scenarios validate [default: the training config]: the one the
+    /// policy will be evaluated with, when that differs from training's (a recipe trained with
+    /// one search and tested with another). Its observation and action spaces must be
+    /// training's.
+    #[arg(long, value_name = "FILE", requires = "select")]
+    pub select_config: Option<PathBuf>,
     /// Actor processes of the distributed trainer [default: the cores left after the
     /// learner's, at least 1].
     #[arg(long)]

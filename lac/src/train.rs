@@ -12,6 +12,7 @@ use std::time::Instant;
 
 use actor::env::{EnvParams, PegInHoleEnv, Scenario};
 use anyhow::{Context, Result, bail};
+use controller::task::Env as _;
 use indicatif::{ProgressBar, ProgressStyle};
 use learner::train::learner_file;
 use learner::{LearnerParams, Policy, Trainer, evaluate};
@@ -85,8 +86,26 @@ pub fn run(args: &TrainArgs, config: Option<&Path>) -> Result<ExitCode> {
     let mut eval_env = PegInHoleEnv::new(env_params);
     let mut selection = if args.select {
         let from = (args.select_from * budget as f64).round() as u64;
+        let select_cfg = match &args.select_config {
+            Some(file) => {
+                let c = lac_wire::config::load(file)?;
+                let (want, have) = (
+                    trainer.env().spaces(),
+                    PegInHoleEnv::new(EnvParams::from_config(&c, Scenario::NOMINAL)).spaces(),
+                );
+                if want != have {
+                    bail!(
+                        "--select-config {}: its spaces {have:?} are not the training config's \
+                         {want:?}, so the policy cannot run in its scenarios",
+                        file.display()
+                    );
+                }
+                c
+            }
+            None => cfg.clone(),
+        };
         let s = Selection::new(
-            &cfg,
+            &select_cfg,
             &dir,
             args.select_episodes,
             args.select_seed,
