@@ -17,8 +17,10 @@
 //! LAC's own checkpoints under the planner's spiral search (`lac-search.toml`), and the project's
 //! recipe: LAC and its two ablations trained across the materials with the wrists' F_env, hole
 //! errors and the spiral search (`lac-bridge-materials*.toml`), evaluated with the axial search
-//! (`lac-bridge-axial*.toml`). The paper's test claims (nominal, V.B) are checked on both
-//! recipes, each LAC against its own ablations.
+//! (`lac-bridge-axial*.toml`), and LAC alone under that recipe with half of its training mounts
+//! at the materials' corners (`lac-bridge-corners.toml`, evaluated with
+//! `lac-bridge-corners-axial.toml`). The paper's test claims (nominal, V.B) are checked on the
+//! paper's recipe and the project's, each LAC against its own ablations.
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -49,7 +51,7 @@ const ALGORITHMS: [(&str, &str); 5] = [
 /// training claims; the third field names the config whose runs (`run.name`) a variant
 /// evaluates instead of its own (the search is a planner change: it runs LAC's checkpoints; the
 /// axial search is one too, and runs the checkpoints trained across the materials).
-const BEYOND: [(&str, &str, Option<&str>); 5] = [
+const BEYOND: [(&str, &str, Option<&str>); 6] = [
     ("LAC trained with hole errors", "lac-hole-error.toml", None),
     (
         "LAC with the planner's search",
@@ -71,7 +73,16 @@ const BEYOND: [(&str, &str, Option<&str>); 5] = [
         "lac-bridge-axial-no-lstm.toml",
         Some("lac-bridge-materials-no-lstm.toml"),
     ),
+    (
+        CORNERS,
+        "lac-bridge-corners-axial.toml",
+        Some("lac-bridge-corners.toml"),
+    ),
 ];
+
+/// LAC under the project's recipe with half of the training mounts at the materials' corners
+/// (`lac-bridge-corners.toml`), by its report name; its ablations are not trained that way.
+const CORNERS: &str = "LAC, corners recipe";
 
 /// LAC, LAC w/ fixed Imp and LAC w/o LSTM under the project's recipe, by their report names.
 const RECIPE: [&str; 3] = [
@@ -514,8 +525,9 @@ fn write_figures(
             format!("{} ({n} seed{})", a.name, if n == 1 { "" } else { "s" })
         })
         .collect();
-    // The project's recipe gets figures of its own: one chart of ten bands would reuse colours.
-    let in_recipe = |a: &AlgorithmResult| FAMILIES[1].names.contains(&a.name);
+    // The project's recipes get figures of their own: one chart of eleven bands would reuse
+    // colours.
+    let in_recipe = |a: &AlgorithmResult| FAMILIES[1].names.contains(&a.name) || a.name == CORNERS;
     for (recipe, stem, title, axis, success) in [
         (
             false,
@@ -1279,6 +1291,20 @@ fn markdown(c: &Page<'_>) -> String {
              each row marked \"project recipe\"; the training claims are the paper's five \
              algorithms' alone.\n\n\
              ![recipe training success](figures/recipe-training-success.png)\n"
+        );
+    }
+    if c.results
+        .iter()
+        .any(|a| a.name == CORNERS && !a.return_band.is_empty())
+    {
+        let _ = writeln!(
+            m,
+            "{CORNERS} (not in the paper): LAC under the project's recipe with half of its \
+             training mounts at the corners of the mount ranges, which are the four test \
+             materials (`lac-bridge-corners.toml`), each run's policy selected on validation \
+             seeds under the axial-search test config it is evaluated with \
+             (`lac-bridge-corners-axial.toml`). Its ablations are not trained that way, so no \
+             claim is checked on it; it has a row in every test table.\n"
         );
     }
 
