@@ -251,8 +251,10 @@ fn report_evaluates_the_runs_it_finds_and_says_what_is_missing() {
          5000,0.9,0.9,150.0,0.9,1\n7000,1.0,1.0,170.0,1.0,1\n10000,0.8,0.8,120.0,0.8,0\n",
     )
     .expect("selection.csv");
-    // The project's recipe's LAC, a curve without a checkpoint: drawn, not evaluated.
+    // The project's recipe's LAC, a curve without a checkpoint: drawn, not evaluated; the same
+    // for LAC trained on the materials' corners.
     fake_run(&runs, "lac-bridge-materials", 1, false);
+    fake_run(&runs, "lac-bridge-corners", 1, false);
     let out = scratch.0.join("results");
     let output = lac(&[
         "report",
@@ -284,7 +286,8 @@ fn report_evaluates_the_runs_it_finds_and_says_what_is_missing() {
             "LAC with the planner's search",
             "LAC, project recipe",
             "LAC w/ fixed Imp, project recipe",
-            "LAC w/o LSTM, project recipe"
+            "LAC w/o LSTM, project recipe",
+            "LAC, corners recipe"
         ],
         "the paper's five, in its order, then what goes beyond it"
     );
@@ -364,9 +367,14 @@ fn report_evaluates_the_runs_it_finds_and_says_what_is_missing() {
         "{md}"
     );
     assert_eq!(algorithms[7]["runs"].as_array().map(Vec::len), Some(1));
-    for a in &algorithms[8..] {
+    for a in &algorithms[8..10] {
         assert_eq!(a["runs"].as_array().map(Vec::len), Some(0), "{a}");
     }
+    assert_eq!(algorithms[10]["runs"].as_array().map(Vec::len), Some(1));
+    assert_eq!(
+        algorithms[10]["scenarios"].as_array().map(Vec::len),
+        Some(0)
+    );
     assert!(
         md.contains("(18/20)"),
         "the paper's hole-error successes beside ours: {md}"
@@ -425,6 +433,11 @@ fn report_evaluates_the_runs_it_finds_and_says_what_is_missing() {
     let svg =
         std::fs::read_to_string(out.join("figures/recipe-training-success.svg")).expect("svg");
     assert!(svg.contains("LAC, project recipe (1 seed)"), "{svg}");
+    assert!(svg.contains("LAC, corners recipe (1 seed)"), "{svg}");
+    assert!(
+        md.contains("LAC, corners recipe (not in the paper): LAC under the project's recipe"),
+        "the corners recipe is described where its curve is drawn: {md}"
+    );
 }
 
 #[test]
