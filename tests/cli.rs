@@ -649,7 +649,7 @@ fn train_local_select_keeps_the_policy_that_validates_best() {
     let out = scratch.0.join("run");
     let config = config.to_str().expect("utf-8 path");
     let out_s = out.to_str().expect("utf-8 path");
-    let train = |steps: &str, extra: &[&str]| {
+    let train_into = |out: &str, steps: &str, extra: &[&str]| {
         let mut args = vec![
             "--config",
             config,
@@ -662,11 +662,12 @@ fn train_local_select_keeps_the_policy_that_validates_best() {
             "--eval-episodes",
             "1",
             "--out",
-            out_s,
+            out,
         ];
         args.extend_from_slice(extra);
         lac(&args)
     };
+    let train = |steps: &str, extra: &[&str]| train_into(out_s, steps, extra);
     let output = train("300", &["--select", "--select-from", "1.5"]);
     assert_eq!(output.status.code(), Some(1));
     assert!(
@@ -791,27 +792,19 @@ fn train_local_select_keeps_the_policy_that_validates_best() {
     )
     .expect("write stiff.toml");
     let other = scratch.0.join("other");
-    let output = lac(&[
-        "--config",
-        config,
-        "train",
-        "--local",
-        "--steps",
-        "200",
-        "--eval-every",
-        "100",
-        "--eval-episodes",
-        "1",
-        "--out",
+    let output = train_into(
         other.to_str().expect("utf-8"),
-        "--select",
-        "--select-from",
-        "0",
-        "--select-episodes",
-        "1",
-        "--select-config",
-        stiff.to_str().expect("utf-8"),
-    ]);
+        "200",
+        &[
+            "--select",
+            "--select-from",
+            "0",
+            "--select-episodes",
+            "1",
+            "--select-config",
+            stiff.to_str().expect("utf-8"),
+        ],
+    );
     assert_eq!(output.status.code(), Some(0), "{}", stderr(&output));
     let csv = std::fs::read_to_string(other.join("selection.csv")).expect("selection.csv");
     assert!(
