@@ -252,9 +252,10 @@ fn report_evaluates_the_runs_it_finds_and_says_what_is_missing() {
     )
     .expect("selection.csv");
     // The project's recipe's LAC, a curve without a checkpoint: drawn, not evaluated; the same
-    // for LAC trained on the materials' corners.
+    // for LAC trained on the materials' corners, with the whole residual and the axial one.
     fake_run(&runs, "lac-bridge-materials", 1, false);
     fake_run(&runs, "lac-bridge-corners", 1, false);
+    fake_run(&runs, "lac-bridge-corners-train-axial", 1, false);
     let out = scratch.0.join("results");
     let output = lac(&[
         "report",
@@ -287,7 +288,8 @@ fn report_evaluates_the_runs_it_finds_and_says_what_is_missing() {
             "LAC, project recipe",
             "LAC w/ fixed Imp, project recipe",
             "LAC w/o LSTM, project recipe",
-            "LAC, corners recipe"
+            "LAC, corners recipe",
+            "LAC, corners recipe trained with the axial search"
         ],
         "the paper's five, in its order, then what goes beyond it"
     );
@@ -370,11 +372,10 @@ fn report_evaluates_the_runs_it_finds_and_says_what_is_missing() {
     for a in &algorithms[8..10] {
         assert_eq!(a["runs"].as_array().map(Vec::len), Some(0), "{a}");
     }
-    assert_eq!(algorithms[10]["runs"].as_array().map(Vec::len), Some(1));
-    assert_eq!(
-        algorithms[10]["scenarios"].as_array().map(Vec::len),
-        Some(0)
-    );
+    for a in &algorithms[10..12] {
+        assert_eq!(a["runs"].as_array().map(Vec::len), Some(1), "{a}");
+        assert_eq!(a["scenarios"].as_array().map(Vec::len), Some(0), "{a}");
+    }
     assert!(
         md.contains("(18/20)"),
         "the paper's hole-error successes beside ours: {md}"
@@ -435,8 +436,19 @@ fn report_evaluates_the_runs_it_finds_and_says_what_is_missing() {
     assert!(svg.contains("LAC, project recipe (1 seed)"), "{svg}");
     assert!(svg.contains("LAC, corners recipe (1 seed)"), "{svg}");
     assert!(
+        svg.contains("LAC, corners recipe trained with the axial search (1 seed)"),
+        "{svg}"
+    );
+    assert!(
         md.contains("LAC, corners recipe (not in the paper): LAC under the project's recipe"),
         "the corners recipe is described where its curve is drawn: {md}"
+    );
+    assert!(
+        md.contains(
+            "LAC, corners recipe trained with the axial search (not in the paper): the same \
+             trained"
+        ),
+        "{md}"
     );
 }
 

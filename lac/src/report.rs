@@ -19,7 +19,8 @@
 //! errors and the spiral search (`lac-bridge-materials*.toml`), evaluated with the axial search
 //! (`lac-bridge-axial*.toml`), and LAC alone under that recipe with half of its training mounts
 //! at the materials' corners (`lac-bridge-corners.toml`, evaluated with
-//! `lac-bridge-corners-axial.toml`). The paper's test claims (nominal, V.B) are checked on the
+//! `lac-bridge-corners-axial.toml`; and `lac-bridge-corners-train-axial.toml`, trained with the
+//! axial search too). The paper's test claims (nominal, V.B) are checked on the
 //! paper's recipe and the project's, each LAC against its own ablations.
 
 use std::fmt::Write as _;
@@ -51,7 +52,7 @@ const ALGORITHMS: [(&str, &str); 5] = [
 /// training claims; the third field names the config whose runs (`run.name`) a variant
 /// evaluates instead of its own (the search is a planner change: it runs LAC's checkpoints; the
 /// axial search is one too, and runs the checkpoints trained across the materials).
-const BEYOND: [(&str, &str, Option<&str>); 6] = [
+const BEYOND: [(&str, &str, Option<&str>); 7] = [
     ("LAC trained with hole errors", "lac-hole-error.toml", None),
     (
         "LAC with the planner's search",
@@ -74,15 +75,21 @@ const BEYOND: [(&str, &str, Option<&str>); 6] = [
         Some("lac-bridge-materials-no-lstm.toml"),
     ),
     (
-        CORNERS,
+        CORNERS[0],
         "lac-bridge-corners-axial.toml",
         Some("lac-bridge-corners.toml"),
     ),
+    (CORNERS[1], "lac-bridge-corners-train-axial.toml", None),
 ];
 
-/// LAC under the project's recipe with half of the training mounts at the materials' corners
-/// (`lac-bridge-corners.toml`), by its report name; its ablations are not trained that way.
-const CORNERS: &str = "LAC, corners recipe";
+/// LAC under the project's recipe with half of the training mounts at the materials' corners,
+/// trained with the whole residual (`lac-bridge-corners.toml`) and with the axial one it is
+/// tested with (`lac-bridge-corners-train-axial.toml`), by their report names; their ablations
+/// are not trained that way.
+const CORNERS: [&str; 2] = [
+    "LAC, corners recipe",
+    "LAC, corners recipe trained with the axial search",
+];
 
 /// LAC, LAC w/ fixed Imp and LAC w/o LSTM under the project's recipe, by their report names.
 const RECIPE: [&str; 3] = [
@@ -527,7 +534,8 @@ fn write_figures(
         .collect();
     // The project's recipes get figures of their own: one chart of eleven bands would reuse
     // colours.
-    let in_recipe = |a: &AlgorithmResult| FAMILIES[1].names.contains(&a.name) || a.name == CORNERS;
+    let in_recipe =
+        |a: &AlgorithmResult| FAMILIES[1].names.contains(&a.name) || CORNERS.contains(&a.name);
     for (recipe, stem, title, axis, success) in [
         (
             false,
@@ -1293,18 +1301,31 @@ fn markdown(c: &Page<'_>) -> String {
              ![recipe training success](figures/recipe-training-success.png)\n"
         );
     }
-    if c.results
-        .iter()
-        .any(|a| a.name == CORNERS && !a.return_band.is_empty())
-    {
+    let drawn = |name: &str| {
+        c.results
+            .iter()
+            .any(|a| a.name == name && !a.return_band.is_empty())
+    };
+    if drawn(CORNERS[0]) {
         let _ = writeln!(
             m,
-            "{CORNERS} (not in the paper): LAC under the project's recipe with half of its \
+            "{} (not in the paper): LAC under the project's recipe with half of its \
              training mounts at the corners of the mount ranges, which are the four test \
              materials (`lac-bridge-corners.toml`), each run's policy selected on validation \
              seeds under the axial-search test config it is evaluated with \
              (`lac-bridge-corners-axial.toml`). Its ablations are not trained that way, so no \
-             claim is checked on it; it has a row in every test table.\n"
+             claim is checked on it; it has a row in every test table.\n",
+            CORNERS[0]
+        );
+    }
+    if drawn(CORNERS[1]) {
+        let _ = writeln!(
+            m,
+            "{} (not in the paper): the same trained with the axial search it is tested with \
+             (`lac-bridge-corners-train-axial.toml`, its own test config), each checkpoint \
+             validated on 20 episodes per scenario instead of 10. No claim is checked on it \
+             either.\n",
+            CORNERS[1]
         );
     }
 

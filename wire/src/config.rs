@@ -1478,6 +1478,23 @@ mod tests {
             (&axial.controller, &axial.task, &axial.sac)
         );
         assert_eq!(corners_axial.sim, corners.sim);
+        // The corners recipe trained as tested is its axial test config under a run name of
+        // its own: the same task, mounts, controller and learner.
+        let train_axial = load_named("lac-bridge-corners-train-axial.toml");
+        assert_eq!(
+            (
+                &train_axial.task,
+                &train_axial.sim,
+                &train_axial.controller,
+                &train_axial.sac
+            ),
+            (
+                &corners_axial.task,
+                &corners_axial.sim,
+                &corners_axial.controller,
+                &corners_axial.sac
+            )
+        );
         assert_eq!(lac.controller.search_residual, SearchResidualMode::Full);
         for c in [
             &search_hole,
@@ -1486,12 +1503,15 @@ mod tests {
             &axial,
             &corners,
             &corners_axial,
+            &train_axial,
         ] {
             assert_ne!(c.run.name, lac.run.name);
         }
         assert_ne!(axial.run.name, materials.run.name);
         assert_ne!(corners.run.name, materials.run.name);
         assert_ne!(corners_axial.run.name, corners.run.name);
+        assert_ne!(train_axial.run.name, corners.run.name);
+        assert_ne!(train_axial.run.name, corners_axial.run.name);
         for c in [&td3, &sac, &fixed, &no_lstm] {
             assert_ne!(c.run.name, lac.run.name);
             assert_eq!(
