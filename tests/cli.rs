@@ -252,10 +252,12 @@ fn report_evaluates_the_runs_it_finds_and_says_what_is_missing() {
     )
     .expect("selection.csv");
     // The project's recipe's LAC, a curve without a checkpoint: drawn, not evaluated; the same
-    // for LAC trained on the materials' corners, with the whole residual and the axial one.
+    // for LAC trained on the materials' corners, with the whole residual and the axial one, and
+    // for the latter's fixed-impedance ablation (its LSTM ablation has no run at all).
     fake_run(&runs, "lac-bridge-materials", 1, false);
     fake_run(&runs, "lac-bridge-corners", 1, false);
     fake_run(&runs, "lac-bridge-corners-train-axial", 1, false);
+    fake_run(&runs, "lac-bridge-corners-train-axial-fixed-imp", 1, false);
     let out = scratch.0.join("results");
     let output = lac(&[
         "report",
@@ -289,7 +291,9 @@ fn report_evaluates_the_runs_it_finds_and_says_what_is_missing() {
             "LAC w/ fixed Imp, project recipe",
             "LAC w/o LSTM, project recipe",
             "LAC, corners recipe",
-            "LAC, corners recipe trained with the axial search"
+            "LAC, corners recipe trained with the axial search",
+            "LAC w/ fixed Imp, corners recipe trained with the axial search",
+            "LAC w/o LSTM, corners recipe trained with the axial search"
         ],
         "the paper's five, in its order, then what goes beyond it"
     );
@@ -372,10 +376,23 @@ fn report_evaluates_the_runs_it_finds_and_says_what_is_missing() {
     for a in &algorithms[8..10] {
         assert_eq!(a["runs"].as_array().map(Vec::len), Some(0), "{a}");
     }
-    for a in &algorithms[10..12] {
+    for a in &algorithms[10..13] {
         assert_eq!(a["runs"].as_array().map(Vec::len), Some(1), "{a}");
         assert_eq!(a["scenarios"].as_array().map(Vec::len), Some(0), "{a}");
     }
+    assert_eq!(algorithms[13]["runs"].as_array().map(Vec::len), Some(0));
+    // The corners recipe trained with the axial search is a family of its own, judged on its
+    // own ablations.
+    assert!(
+        md.contains(
+            "| V.B, hole error, corners recipe trained with the axial search | LAC's maximum \
+             contact force is lower than the ablations'. | - | not tested: no checkpoint of \
+             LAC, corners recipe trained with the axial search, LAC w/ fixed Imp, corners recipe \
+             trained with the axial search, LAC w/o LSTM, corners recipe trained with the axial \
+             search |"
+        ),
+        "{md}"
+    );
     assert!(
         md.contains("(18/20)"),
         "the paper's hole-error successes beside ours: {md}"
@@ -413,6 +430,7 @@ fn report_evaluates_the_runs_it_finds_and_says_what_is_missing() {
         "training-return",
         "training-success",
         "recipe-training-success",
+        "corners-training-success",
         "nominal-depth",
         "nominal-force",
     ] {
@@ -435,18 +453,24 @@ fn report_evaluates_the_runs_it_finds_and_says_what_is_missing() {
         std::fs::read_to_string(out.join("figures/recipe-training-success.svg")).expect("svg");
     assert!(svg.contains("LAC, project recipe (1 seed)"), "{svg}");
     assert!(svg.contains("LAC, corners recipe (1 seed)"), "{svg}");
-    assert!(
-        svg.contains("LAC, corners recipe trained with the axial search (1 seed)"),
-        "{svg}"
-    );
+    assert!(!svg.contains("axial"), "a figure of its own: {svg}");
+    let svg =
+        std::fs::read_to_string(out.join("figures/corners-training-success.svg")).expect("svg");
+    for label in [
+        "LAC, corners recipe trained with the axial search (1 seed)",
+        "LAC w/ fixed Imp, corners recipe trained with the axial search (1 seed)",
+    ] {
+        assert!(svg.contains(label), "{label}: {svg}");
+    }
+    assert!(!svg.contains("LSTM"), "no run, no band: {svg}");
     assert!(
         md.contains("LAC, corners recipe (not in the paper): LAC under the project's recipe"),
         "the corners recipe is described where its curve is drawn: {md}"
     );
     assert!(
         md.contains(
-            "LAC, corners recipe trained with the axial search (not in the paper): the same \
-             trained"
+            "The corners recipe trained with the axial search (not in the paper): the same \
+             recipe trained with the axial search it is tested with, LAC and both ablations"
         ),
         "{md}"
     );

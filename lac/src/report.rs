@@ -19,9 +19,10 @@
 //! errors and the spiral search (`lac-bridge-materials*.toml`), evaluated with the axial search
 //! (`lac-bridge-axial*.toml`), and LAC alone under that recipe with half of its training mounts
 //! at the materials' corners (`lac-bridge-corners.toml`, evaluated with
-//! `lac-bridge-corners-axial.toml`; and `lac-bridge-corners-train-axial.toml`, trained with the
-//! axial search too). The paper's test claims (nominal, V.B) are checked on the
-//! paper's recipe and the project's, each LAC against its own ablations.
+//! `lac-bridge-corners-axial.toml`); and that corners recipe trained with the axial search it is
+//! tested with, LAC and its two ablations (`lac-bridge-corners-train-axial*.toml`). The paper's
+//! test claims (nominal, V.B) are checked on the paper's recipe, the project's and the corners
+//! recipe trained with the axial search, each LAC against its own ablations.
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -52,7 +53,7 @@ const ALGORITHMS: [(&str, &str); 5] = [
 /// training claims; the third field names the config whose runs (`run.name`) a variant
 /// evaluates instead of its own (the search is a planner change: it runs LAC's checkpoints; the
 /// axial search is one too, and runs the checkpoints trained across the materials).
-const BEYOND: [(&str, &str, Option<&str>); 7] = [
+const BEYOND: [(&str, &str, Option<&str>); 9] = [
     ("LAC trained with hole errors", "lac-hole-error.toml", None),
     (
         "LAC with the planner's search",
@@ -75,20 +76,38 @@ const BEYOND: [(&str, &str, Option<&str>); 7] = [
         Some("lac-bridge-materials-no-lstm.toml"),
     ),
     (
-        CORNERS[0],
+        CORNERS,
         "lac-bridge-corners-axial.toml",
         Some("lac-bridge-corners.toml"),
     ),
-    (CORNERS[1], "lac-bridge-corners-train-axial.toml", None),
+    (
+        AXIAL_CORNERS[0],
+        "lac-bridge-corners-train-axial.toml",
+        None,
+    ),
+    (
+        AXIAL_CORNERS[1],
+        "lac-bridge-corners-train-axial-fixed-imp.toml",
+        None,
+    ),
+    (
+        AXIAL_CORNERS[2],
+        "lac-bridge-corners-train-axial-no-lstm.toml",
+        None,
+    ),
 ];
 
 /// LAC under the project's recipe with half of the training mounts at the materials' corners,
-/// trained with the whole residual (`lac-bridge-corners.toml`) and with the axial one it is
-/// tested with (`lac-bridge-corners-train-axial.toml`), by their report names; their ablations
-/// are not trained that way.
-const CORNERS: [&str; 2] = [
-    "LAC, corners recipe",
+/// trained with the whole residual (`lac-bridge-corners.toml`), by its report name; its
+/// ablations are not trained that way.
+const CORNERS: &str = "LAC, corners recipe";
+
+/// LAC, LAC w/ fixed Imp and LAC w/o LSTM under the corners recipe trained with the axial search
+/// they are tested with (`lac-bridge-corners-train-axial*.toml`), by their report names.
+const AXIAL_CORNERS: [&str; 3] = [
     "LAC, corners recipe trained with the axial search",
+    "LAC w/ fixed Imp, corners recipe trained with the axial search",
+    "LAC w/o LSTM, corners recipe trained with the axial search",
 ];
 
 /// LAC, LAC w/ fixed Imp and LAC w/o LSTM under the project's recipe, by their report names.
@@ -110,10 +129,11 @@ struct Family {
 /// The algorithms the paper tests for generalisation (V.B): LAC and its two ablations.
 const GENERALISATION: [&str; 3] = ["LAC", "LAC w/ fixed Imp", "LAC w/o LSTM"];
 
-/// The paper's tests are checked twice: on the paper's recipe, and on the project's (trained
+/// The paper's tests are checked three times: on the paper's recipe; on the project's (trained
 /// across the materials with the wrists' F_env, hole errors and the spiral search, evaluated
-/// with the axial search), where all three are trained and evaluated the same way.
-const FAMILIES: [Family; 2] = [
+/// with the axial search); and on the corners recipe trained with the axial search. In each all
+/// three are trained and evaluated the same way.
+const FAMILIES: [Family; 3] = [
     Family {
         names: GENERALISATION,
         recipe: None,
@@ -121,6 +141,10 @@ const FAMILIES: [Family; 2] = [
     Family {
         names: RECIPE,
         recipe: Some("project recipe"),
+    },
+    Family {
+        names: AXIAL_CORNERS,
+        recipe: Some("corners recipe trained with the axial search"),
     },
 ];
 
@@ -532,29 +556,44 @@ fn write_figures(
             format!("{} ({n} seed{})", a.name, if n == 1 { "" } else { "s" })
         })
         .collect();
-    // The project's recipes get figures of their own: one chart of eleven bands would reuse
-    // colours.
-    let in_recipe =
-        |a: &AlgorithmResult| FAMILIES[1].names.contains(&a.name) || CORNERS.contains(&a.name);
-    for (recipe, stem, title, axis, success) in [
+    // The project's recipes get figures of their own: one chart of fourteen bands would reuse
+    // colours. 0: the paper's recipe and the variants beside it, 1: the project's recipe and
+    // the corners recipe, 2: the corners recipe trained with the axial search.
+    let figure_of = |a: &AlgorithmResult| {
+        if AXIAL_CORNERS.contains(&a.name) {
+            2
+        } else if FAMILIES[1].names.contains(&a.name) || a.name == CORNERS {
+            1
+        } else {
+            0
+        }
+    };
+    for (figure, stem, title, axis, success) in [
         (
-            false,
+            0,
             "training-return",
             "Mean evaluation return during training (mean ± std over seeds)",
             "mean evaluation return",
             false,
         ),
         (
-            false,
+            0,
             "training-success",
             "Evaluation success during training (mean ± std over seeds)",
             "evaluation success (%)",
             true,
         ),
         (
-            true,
+            1,
             "recipe-training-success",
             "The project's recipe: evaluation success during training (mean ± std over seeds)",
+            "evaluation success (%)",
+            true,
+        ),
+        (
+            2,
+            "corners-training-success",
+            "Corners recipe, axial search in training: evaluation success (mean ± std over seeds)",
             "evaluation success (%)",
             true,
         ),
@@ -565,7 +604,7 @@ fn write_figures(
             // A variant that runs another's checkpoints (the search runs LAC's) trained as that
             // one did: its curve would be drawn over the other's.
             .filter(|(i, a)| {
-                in_recipe(a) == recipe
+                figure_of(a) == figure
                     && !a.return_band.is_empty()
                     && !results[..*i].iter().any(|b| b.run_name == a.run_name)
             })
@@ -1306,26 +1345,27 @@ fn markdown(c: &Page<'_>) -> String {
             .iter()
             .any(|a| a.name == name && !a.return_band.is_empty())
     };
-    if drawn(CORNERS[0]) {
+    if drawn(CORNERS) {
         let _ = writeln!(
             m,
-            "{} (not in the paper): LAC under the project's recipe with half of its \
+            "{CORNERS} (not in the paper): LAC under the project's recipe with half of its \
              training mounts at the corners of the mount ranges, which are the four test \
              materials (`lac-bridge-corners.toml`), each run's policy selected on validation \
              seeds under the axial-search test config it is evaluated with \
              (`lac-bridge-corners-axial.toml`). Its ablations are not trained that way, so no \
-             claim is checked on it; it has a row in every test table.\n",
-            CORNERS[0]
+             claim is checked on it; it has a row in every test table.\n"
         );
     }
-    if drawn(CORNERS[1]) {
+    if AXIAL_CORNERS.iter().any(|n| drawn(n)) {
         let _ = writeln!(
             m,
-            "{} (not in the paper): the same trained with the axial search it is tested with \
-             (`lac-bridge-corners-train-axial.toml`, its own test config), each checkpoint \
-             validated on 20 episodes per scenario instead of 10. No claim is checked on it \
-             either.\n",
-            CORNERS[1]
+            "The corners recipe trained with the axial search (not in the paper): the same \
+             recipe trained with the axial search it is tested with, LAC and both ablations \
+             (`lac-bridge-corners-train-axial*.toml`, each its own test config), each \
+             checkpoint validated on 20 episodes per scenario instead of 10. The paper's test \
+             claims are checked on it too, each row marked \"corners recipe trained with the \
+             axial search\".\n\n\
+             ![corners training success](figures/corners-training-success.png)\n"
         );
     }
 
@@ -1706,6 +1746,16 @@ mod tests {
             evaluated(recipe_fixed, 17, 25.0),
             evaluated(recipe_nolstm, 16, 30.0),
         ];
+        // The corners recipe's LAC passes too, but one of its ablations presses less.
+        let [corners_lac, corners_fixed, corners_nolstm] = FAMILIES[2].names;
+        let results: Vec<AlgorithmResult> = results
+            .into_iter()
+            .chain([
+                evaluated(corners_lac, 19, 30.0),
+                evaluated(corners_fixed, 18, 25.0),
+                evaluated(corners_nolstm, 15, 35.0),
+            ])
+            .collect();
         let claims = claims(&results, &cfg);
         let of = |recipe: Option<&str>, start: &str| -> Verdict {
             claims
@@ -1722,6 +1772,10 @@ mod tests {
         }
         assert_eq!(of(recipe, "LAC completes"), Verdict::Holds);
         assert_eq!(of(recipe, "LAC has the lowest"), Verdict::Holds);
+        let corners = FAMILIES[2].recipe;
+        assert_eq!(of(corners, "LAC succeeds in at least 18"), Verdict::Holds);
+        assert_eq!(of(corners, "LAC succeeds most often"), Verdict::Holds);
+        assert_eq!(of(corners, "LAC's maximum contact"), Verdict::DoesNotHold);
         // The training claims are the paper's five algorithms' alone.
         assert!(
             claims
@@ -1733,7 +1787,7 @@ mod tests {
         // Without the recipe's ablations its comparisons say what is missing.
         let lac_only: Vec<AlgorithmResult> = results
             .into_iter()
-            .filter(|a| a.name != recipe_fixed && a.name != recipe_nolstm)
+            .filter(|a| ![recipe_fixed, recipe_nolstm, corners_nolstm].contains(&a.name))
             .collect();
         let claims = super::claims(&lac_only, &cfg);
         let missing = claims
@@ -1742,6 +1796,15 @@ mod tests {
             .expect("the recipe's force claim");
         assert!(
             matches!(&missing.verdict, Verdict::Untested(w) if w.contains(recipe_fixed)),
+            "{missing:?}"
+        );
+        let missing = claims
+            .iter()
+            .find(|c| c.recipe == corners && c.claim.starts_with("LAC's maximum contact"))
+            .expect("the corners recipe's force claim");
+        assert!(
+            matches!(&missing.verdict,
+                Verdict::Untested(w) if w.contains(corners_nolstm) && !w.contains(corners_fixed)),
             "{missing:?}"
         );
     }

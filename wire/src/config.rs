@@ -1495,6 +1495,50 @@ mod tests {
                 &corners_axial.sac
             )
         );
+        // Its ablations differ from it where the paper's differ from LAC, and nowhere else.
+        let axial_fixed = load_named("lac-bridge-corners-train-axial-fixed-imp.toml");
+        let axial_no_lstm = load_named("lac-bridge-corners-train-axial-no-lstm.toml");
+        let variable = ControllerConfig {
+            outer_impedance: train_axial.controller.outer_impedance,
+            ..axial_fixed.controller.clone()
+        };
+        assert_eq!(
+            axial_fixed.controller.outer_impedance,
+            OuterImpedanceMode::Fixed
+        );
+        assert_eq!(
+            (
+                &variable,
+                &axial_fixed.task,
+                &axial_fixed.sim,
+                &axial_fixed.sac
+            ),
+            (
+                &train_axial.controller,
+                &train_axial.task,
+                &train_axial.sim,
+                &train_axial.sac
+            )
+        );
+        let lstm = SacConfig {
+            encoder: train_axial.sac.encoder,
+            ..axial_no_lstm.sac.clone()
+        };
+        assert_eq!(axial_no_lstm.sac.encoder, EncoderKind::Last);
+        assert_eq!(
+            (
+                &lstm,
+                &axial_no_lstm.task,
+                &axial_no_lstm.sim,
+                &axial_no_lstm.controller
+            ),
+            (
+                &train_axial.sac,
+                &train_axial.task,
+                &train_axial.sim,
+                &train_axial.controller
+            )
+        );
         assert_eq!(lac.controller.search_residual, SearchResidualMode::Full);
         for c in [
             &search_hole,
@@ -1504,6 +1548,8 @@ mod tests {
             &corners,
             &corners_axial,
             &train_axial,
+            &axial_fixed,
+            &axial_no_lstm,
         ] {
             assert_ne!(c.run.name, lac.run.name);
         }
@@ -1512,6 +1558,9 @@ mod tests {
         assert_ne!(corners_axial.run.name, corners.run.name);
         assert_ne!(train_axial.run.name, corners.run.name);
         assert_ne!(train_axial.run.name, corners_axial.run.name);
+        assert_ne!(axial_fixed.run.name, train_axial.run.name);
+        assert_ne!(axial_no_lstm.run.name, train_axial.run.name);
+        assert_ne!(axial_no_lstm.run.name, axial_fixed.run.name);
         for c in [&td3, &sac, &fixed, &no_lstm] {
             assert_ne!(c.run.name, lac.run.name);
             assert_eq!(
