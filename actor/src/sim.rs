@@ -37,11 +37,20 @@
 //!   piece of the hole is a cuboid, and the peg cannot be deeper in it than the least move
 //!   along one of the cuboid's face normals that clears the peg of that face (the
 //!   separating-axis test on the cuboid's axes), so a physics hook (`DepthBound`) drops every
-//!   peg-hole solver contact deeper than that. On the face the bound is how far the peg's
-//!   lowest point is below the mouth, about zero; beside a wall inside the bore it is the
-//!   peg's reach past the wall's inner face, which also bounds a kick the same pair gave a
-//!   peg entering the mouth (51 N sideways 0.9 mm down, the peg touching nothing a step
-//!   before).
+//!   peg-hole solver contact deeper than that where that move is zero (the two are apart). On
+//!   the face the bound is how far the peg's lowest point is below the mouth, about zero;
+//!   beside a wall inside the bore it is the peg's reach past the wall's inner face, which
+//!   also bounds a kick the same pair gave a peg entering the mouth (51 N sideways 0.9 mm
+//!   down, the peg touching nothing a step before).
+//! - Contact re-aim: the same pair, for a peg touching the rim lightly up to about 2.5 mm off
+//!   the bore's axis, also gave the wall pieces under its bottom sideways normals with a
+//!   positive distance, so nothing held the peg: it sank up to 1.15 mm below the mouth and
+//!   popped into the bore, with a single-sample force peak (153.8 N in one `lac eval`
+//!   episode) and a capture radius 2.5 times the clearance. Where the peg is in a piece (the
+//!   least move is positive) and the manifold's normal is more than 25 degrees off that
+//!   move's face normal, or its contacts are deeper than the move, `DepthBound` re-aims it:
+//!   the face normal, one contact at the point of the peg's end facing the piece nearest its
+//!   centre, as deep as that point is past the face.
 //! - Solver: a physics step is [`SceneParams::substeps`] rapier steps of `dt / substeps`, each
 //!   one rapier substep of [`SceneParams::pgs_iterations`] iterations. Substepping here rather
 //!   than with rapier's `num_solver_iterations` lets the force sensors average every substep's
@@ -432,10 +441,14 @@ impl Scene {
     }
 }
 
-/// Drops the solver contacts between the peg and the hole deeper than the peg can be in the
-/// piece they touch ([`PenetrationBound`]): such a contact is a wrong normal, not a contact
-/// (parry's cylinder-cuboid EPA, now and then, on a peg resting over the rim or entering the
-/// mouth: see the module docs), and would kick the block.
+/// Corrects parry's peg-hole contact manifolds by how deep the peg can be in the piece they
+/// touch ([`PenetrationBound`]): parry's cylinder-cuboid normals are now and then wrong on a
+/// peg resting over the rim or entering the mouth (see the module docs). On a piece the peg is
+/// clear of, a manifold with a contact deeper than the slack is dropped (it would kick the
+/// block). On a piece the peg is in, a manifold aimed more than 25 degrees off the piece's
+/// least separating face normal, or deeper than that move, is re-aimed along it with one
+/// contact where the peg is in the piece, no deeper than the move (otherwise the rim lets a
+/// peg sink through it).
 #[derive(Debug, Clone)]
 struct DepthBound {
     peg: RigidBodyHandle,
@@ -446,6 +459,11 @@ struct DepthBound {
 /// Slack on [`PenetrationBound`] for f32 rounding, m: far above the rounding of poses a metre
 /// from the origin (0.1 µm) and far below the artefacts (0.5-2 mm).
 const DEPTH_BOUND_SLACK: f32 = 1e-4;
+
+/// A manifold on a piece the peg is in whose normal is more than 25 degrees off the piece's
+/// least separating face normal is misaimed (parry's sideways normals on a peg sunk into the
+/// rim are 60-90 degrees off).
+const MISAIMED_COS: f32 = 0.9;
 
 impl PhysicsHooks for DepthBound {
     fn modify_solver_contacts(&self, context: &mut ContactModificationContext) {
@@ -458,8 +476,8 @@ impl PhysicsHooks for DepthBound {
         if hole != Some(self.hole) || peg != Some(self.peg) {
             return;
         }
-        let peg =
-            context.bodies[self.hole].position().inverse() * *context.bodies[self.peg].position();
+        let block = *context.bodies[self.hole].position();
+        let peg = block.inverse() * *context.bodies[self.peg].position();
         let Some(manifold) = context.rigid_mut() else {
             return;
         };
@@ -468,11 +486,50 @@ impl PhysicsHooks for DepthBound {
         } else {
             manifold.manifold.subshape2
         };
-        if let Some(bound) = self.bound.deepest(&peg, piece as usize) {
-            let floor = -(bound + DEPTH_BOUND_SLACK);
-            manifold.solver_contacts.retain(|c| c.dist >= floor);
+        let Some(exit) = self.bound.least_exit(&peg, piece as usize) else {
+            return;
+        };
+        let floor = -(exit.depth + DEPTH_BOUND_SLACK);
+        let deep = manifold.solver_contacts.iter().any(|c| c.dist < floor);
+        if exit.depth <= 0.0 {
+            // Apart, yet in: the manifold's normal is wrong, so are all its distances.
+            if deep {
+                manifold.solver_contacts.clear();
+            }
+            return;
         }
+        // The normal points from collider 1 to collider 2, in the world frame.
+        let out = block.rotation * exit.normal;
+        let normal = if hole_first { out } else { -out };
+        let misaimed = manifold.normal.dot(normal) < MISAIMED_COS;
+        if !(deep || misaimed) || manifold.solver_contacts.is_empty() {
+            return;
+        }
+        *manifold.normal = normal;
+        manifold.solver_contacts.truncate(1);
+        let on_peg = self.bound.contact_point(&peg, piece as usize, &exit);
+        let dist = (exit.normal.dot(on_peg) - exit.face).max(-exit.depth);
+        let on_peg = block.transform_point(on_peg);
+        let on_hole = on_peg - out * dist;
+        let contact = &mut manifold.solver_contacts[0];
+        (contact.anchor1, contact.anchor2) = if hole_first {
+            (on_hole, on_peg)
+        } else {
+            (on_peg, on_hole)
+        };
+        contact.dist = dist;
     }
+}
+
+/// The least move that takes the peg out of one piece of the hole ([`PenetrationBound`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Exit {
+    /// How far the peg must move, m (0 when they are apart): no true penetration is deeper.
+    depth: f32,
+    /// The piece's face normal to move along, out of the piece, in the block's frame.
+    normal: Vector,
+    /// The face's plane, `normal · x = face` in the block's frame.
+    face: f32,
 }
 
 /// How deep the peg can be in each piece of the hole.
@@ -507,12 +564,16 @@ impl PenetrationBound {
         }
     }
 
-    /// The deepest the peg, at `peg` in the hole block's frame, can be in piece `index`, m
-    /// (0 when they are apart); `None` for an index the hole does not have.
-    fn deepest(&self, peg: &Pose, index: usize) -> Option<f32> {
+    /// The least move out of piece `index` for the peg at `peg` in the hole block's frame;
+    /// `None` for an index the hole does not have.
+    fn least_exit(&self, peg: &Pose, index: usize) -> Option<Exit> {
         let (piece, half) = self.pieces.get(index)?;
         let axis = peg.rotation * Vector::Z;
-        let mut least = f32::INFINITY;
+        let mut least = Exit {
+            depth: f32::INFINITY,
+            normal: Vector::Z,
+            face: 0.0,
+        };
         for (k, w) in [Vector::X, Vector::Y, Vector::Z].into_iter().enumerate() {
             let w = piece.rotation * w;
             let along = w.dot(axis).clamp(-1.0, 1.0);
@@ -520,11 +581,39 @@ impl PenetrationBound {
             let reach = self.half_length * along.abs() + self.radius * (1.0 - along * along).sqrt();
             let offset = w.dot(peg.translation - piece.translation);
             // Out through the +w face, or through the -w face.
-            least = least
-                .min(half[k] + reach - offset)
-                .min(half[k] + reach + offset);
+            for (normal, depth) in [
+                (w, half[k] + reach - offset),
+                (-w, half[k] + reach + offset),
+            ] {
+                if depth < least.depth {
+                    least = Exit {
+                        depth,
+                        normal,
+                        face: normal.dot(piece.translation) + half[k],
+                    };
+                }
+            }
         }
-        Some(least.max(0.0))
+        least.depth = least.depth.max(0.0);
+        Some(least)
+    }
+
+    /// Where the peg at `peg` touches piece `index` when it must leave by `exit`, in the
+    /// block's frame: the point of the peg's end facing the piece nearest the piece's centre.
+    /// On the rim that is a point of the peg's bottom disc over the wall piece; beside a wall
+    /// in the bore, the bottom rim's point facing the wall.
+    fn contact_point(&self, peg: &Pose, index: usize, exit: &Exit) -> Vector {
+        let centre = self.pieces[index].0.translation;
+        let axis = peg.rotation * Vector::Z;
+        let into = -exit.normal.dot(axis);
+        let toward = if into.abs() > 1e-3 {
+            into
+        } else {
+            axis.dot(centre - peg.translation)
+        };
+        let end = peg.translation + axis * (self.half_length * toward.signum());
+        let across = (centre - end) - axis * axis.dot(centre - end);
+        end + across.clamp_length_max(self.radius)
     }
 }
 
@@ -742,10 +831,15 @@ mod tests {
         Pose::from_translation(Vector::new(x, 0.0, z + 0.05))
     }
 
+    /// How deep the peg at `peg` can be in piece `index`, m.
+    fn depth(b: &PenetrationBound, peg: &Pose, index: usize) -> Option<f32> {
+        b.least_exit(peg, index).map(|exit| exit.depth)
+    }
+
     /// Deepest over every piece, m.
     fn deepest(b: &PenetrationBound, peg: &Pose) -> f32 {
         (0..b.pieces.len())
-            .map(|i| b.deepest(peg, i).expect("a piece"))
+            .map(|i| depth(b, peg, i).expect("a piece"))
             .fold(0.0, f32::max)
     }
 
@@ -754,14 +848,14 @@ mod tests {
         let (b, hole, _) = bound();
         assert_eq!(deepest(&b, &upright(0.003, 0.001)), 0.0);
         assert_eq!(deepest(&b, &upright(0.0, -0.01)), 0.0);
-        assert_eq!(b.deepest(&upright(0.0, 0.0), hole.segments + 5), None);
+        assert_eq!(depth(&b, &upright(0.0, 0.0), hole.segments + 5), None);
     }
 
     #[test]
     fn a_peg_on_the_rim_over_the_bore_is_bounded_by_its_sink_not_its_overhang() {
         // 3 mm off: the peg's tip overhangs wall 0's inner face by 2 mm, sunk 10 µm into it.
         let (b, _, _) = bound();
-        let d = b.deepest(&upright(0.003, -1e-5), 0).expect("wall 0");
+        let d = depth(&b, &upright(0.003, -1e-5), 0).expect("wall 0");
         assert!((d - 1e-5).abs() < 1e-6, "{d}");
         // Tilted 5 degrees toward wall 0, its tip's centre on the mouth plane and its low edge
         // 2 mm over the bore's edge: as deep as that edge is below the plane, r sin(5°).
@@ -774,7 +868,7 @@ mod tests {
             0.0,
         );
         let peg = Pose::from_parts(tip + rotation * Vector::new(0.0, 0.0, 0.05), rotation);
-        let d = b.deepest(&peg, 0).expect("wall 0");
+        let d = depth(&b, &peg, 0).expect("wall 0");
         let low = r32 * tilt.sin();
         assert!((d - low).abs() < 1e-6, "{d} against {low}");
     }
@@ -786,13 +880,77 @@ mod tests {
         let bore = hole.bore_radius(r) as f32;
         let x = bore - r as f32 + 2e-4;
         let peg = upright(x, -0.005);
-        let d = b.deepest(&peg, 0).expect("wall 0");
+        let d = depth(&b, &peg, 0).expect("wall 0");
         assert!((d - 2e-4).abs() < 1e-6, "{d}");
-        assert_eq!(b.deepest(&peg, hole.segments / 2).expect("wall 18"), 0.0);
+        assert_eq!(depth(&b, &peg, hole.segments / 2).expect("wall 18"), 0.0);
         // The bottom plate bounds a peg pressed into it by how far it is in.
-        let d = b
-            .deepest(&upright(0.0, -hole.depth as f32 - 3e-4), hole.segments + 4)
-            .expect("the bottom");
+        let d = depth(
+            &b,
+            &upright(0.0, -hole.depth as f32 - 3e-4),
+            hole.segments + 4,
+        )
+        .expect("the bottom");
         assert!((d - 3e-4).abs() < 1e-6, "{d}");
+    }
+
+    #[test]
+    fn the_least_exit_is_up_off_the_face_or_back_off_the_wall() {
+        let (b, hole, r) = bound();
+        // On the rim, 3 mm off and sunk 10 µm: up, out of the face at the mouth plane; a point
+        // of the peg's tip 10 µm under that plane is 10 µm past the face.
+        let exit = b.least_exit(&upright(0.003, -1e-5), 0).expect("wall 0");
+        assert!(
+            (exit.normal - Vector::Z).length() < 1e-6,
+            "{:?}",
+            exit.normal
+        );
+        assert!(exit.face.abs() < 1e-6, "{}", exit.face);
+        let tip = Vector::new(0.0125, 0.0, -1e-5);
+        assert!((exit.normal.dot(tip) - exit.face + 1e-5).abs() < 1e-6);
+        // In the bore pressed 0.2 mm into wall 0 at +x: back toward the axis, out of the wall's
+        // inner face at the bore's radius.
+        let bore = hole.bore_radius(r) as f32;
+        let exit = b
+            .least_exit(&upright(bore - r as f32 + 2e-4, -0.005), 0)
+            .expect("wall 0");
+        assert!(
+            (exit.normal + Vector::X).length() < 1e-5,
+            "{:?}",
+            exit.normal
+        );
+        assert!(
+            (exit.face + bore).abs() < 1e-5,
+            "{} against {}",
+            exit.face,
+            -bore
+        );
+    }
+
+    #[test]
+    fn a_re_aimed_contact_sits_where_the_peg_is_in_the_piece() {
+        let (b, hole, r) = bound();
+        let r32 = r as f32;
+        // On the rim 3 mm off toward wall 0 and sunk 10 µm: a point of the bottom disc over
+        // the wall, 10 µm under the mouth plane.
+        let peg = upright(0.003, -1e-5);
+        let exit = b.least_exit(&peg, 0).expect("wall 0");
+        let point = b.contact_point(&peg, 0, &exit);
+        let bore = hole.bore_radius(r) as f32;
+        assert!(point.x > bore && point.x <= 0.003 + r32 + 1e-6, "{point:?}");
+        assert!(point.y.abs() < 1e-6, "{point:?}");
+        assert!(
+            (exit.normal.dot(point) - exit.face + 1e-5).abs() < 1e-6,
+            "{point:?}"
+        );
+        // In the bore 0.2 mm into wall 0: the bottom rim's point facing the wall, 0.2 mm past
+        // its inner face.
+        let peg = upright(bore - r32 + 2e-4, -0.005);
+        let exit = b.least_exit(&peg, 0).expect("wall 0");
+        let point = b.contact_point(&peg, 0, &exit);
+        assert!(
+            (point - Vector::new(bore + 2e-4, 0.0, -0.005)).length() < 1e-6,
+            "{point:?}"
+        );
+        assert!((exit.normal.dot(point) - exit.face + 2e-4).abs() < 1e-6);
     }
 }

@@ -405,3 +405,60 @@ fn same_inputs_give_bitwise_identical_states() {
     println!("{} state words, {differ} differ", a.len());
     assert_eq!(differ, 0);
 }
+
+#[test]
+fn a_peg_sliding_over_the_rim_stays_on_it_until_it_reaches_the_bore() {
+    let p = params();
+    let half = 0.5 * p.peg.length;
+    let dt = p.dt;
+    // Touching lightly and drifting toward the axis, upright or a hair tilted, across a wall
+    // piece's middle (0 degrees) and near joints of two (95, 278). Before the contact hook
+    // re-aimed parry's sideways normals these sank 0.1-2.4 mm into the rim, up to 28 N.
+    for (angle, tilt) in [(278.0f64, 5e-5), (278.0, 0.0), (0.0, 5e-5), (95.0, 5e-5)] {
+        let (c, s) = (angle.to_radians().cos(), angle.to_radians().sin());
+        let mut rig = Rig::nominal(&p);
+        rig.target.rotation =
+            nalgebra::UnitQuaternion::from_euler_angles(tilt, -0.6 * tilt, 0.8 * tilt);
+        let start = 0.0035;
+        rig.move_to(
+            Vector3::new(start * c, start * s, MOUTH[2] + half + 0.0002),
+            0.1,
+        );
+        let (mut off, mut lowest, mut max_force) = (start, f64::INFINITY, 0.0f64);
+        for n in 0.. {
+            // 0.4 s to settle on the rim, then 1 mm/s inward to 1.3 mm off the axis, where the
+            // tip still overhangs the rim by 0.3 mm (the bore leaves 1 mm each side).
+            if n >= 200 {
+                off -= 0.001 * dt;
+            }
+            if off <= 0.0013 {
+                break;
+            }
+            let error = 0.3 - rig.scene.env_wrench().force.z;
+            rig.target.translation.vector.x = off * c;
+            rig.target.translation.vector.y = off * s;
+            rig.target.translation.vector.z -= 2e-3 * error * dt;
+            rig.step();
+            let mouth = rig.scene.hole_pose().translation.vector.z;
+            lowest = lowest.min(rig.scene.tip_position().z - mouth);
+            max_force = max_force.max(rig.scene.env_wrench().force.norm());
+        }
+        // Over the bore the rim lets go.
+        let target = rig.target.translation.vector;
+        rig.move_to(Vector3::new(0.0, 0.0, target.z), 0.005);
+        rig.move_to(Vector3::new(0.0, 0.0, target.z - 0.01), 0.02);
+        let depth = rig.scene.depth();
+        println!(
+            "over the rim at {angle} degrees, tilt {tilt} rad: lowest {:.4} mm below the mouth, \
+             largest |F_env| {max_force:.1} N; centred, in {:.2} mm",
+            lowest * 1e3,
+            depth * 1e3
+        );
+        assert!(
+            lowest > -5e-5,
+            "the peg sank {lowest} m into the rim at {angle} degrees"
+        );
+        assert!(max_force < 10.0, "{max_force} N sliding at {angle} degrees");
+        assert!(depth > 0.008, "the peg stopped at {depth} m over the bore");
+    }
+}
