@@ -522,7 +522,7 @@ impl PhysicsHooks for DepthBound {
 }
 
 /// The least move that takes the peg out of one piece of the hole ([`PenetrationBound`]).
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy)]
 struct Exit {
     /// How far the peg must move, m (0 when they are apart): no true penetration is deeper.
     depth: f32,
