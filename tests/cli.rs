@@ -555,6 +555,78 @@ fn eval_scripted_reports_its_episodes_as_one_json_object() {
     assert!(successes <= 2);
     let force = report["max_force_mean"].as_f64().expect("max_force_mean");
     assert!(force.is_finite() && force >= 0.0, "{force}");
+    assert!(
+        report.get("episodes").is_none(),
+        "only with --per-episode: {report}"
+    );
+}
+
+#[test]
+fn eval_per_episode_lists_each_seed_with_what_the_summary_counts() {
+    let output = lac(&[
+        "eval",
+        "--policy",
+        "scripted",
+        "--scenario",
+        "hole-error",
+        "--episodes",
+        "3",
+        "--seed",
+        "2000000",
+        "--json",
+        "--per-episode",
+    ]);
+    assert_eq!(output.status.code(), Some(0), "{}", stderr(&output));
+    let report: serde_json::Value = serde_json::from_str(&stdout(&output)).expect("one JSON");
+    let episodes = report["episodes"].as_array().expect("episodes");
+    let seeds: Vec<u64> = episodes.iter().filter_map(|e| e["seed"].as_u64()).collect();
+    assert_eq!(seeds, [2_000_000, 2_000_001, 2_000_002], "{report}");
+    let known = [
+        "success",
+        "force_limit",
+        "chain_violated",
+        "time_limit",
+        "unreachable",
+    ];
+    for e in episodes {
+        let outcome = e["outcome"].as_str().expect("outcome");
+        assert!(known.contains(&outcome), "{e}");
+        assert_eq!(
+            report["outcomes"][outcome].as_u64().map(|n| n > 0),
+            Some(true),
+            "the summary counts {outcome}: {report}"
+        );
+    }
+    let successes = episodes
+        .iter()
+        .filter(|e| e["outcome"] == "success")
+        .count() as u64;
+    assert_eq!(report["successes"].as_u64(), Some(successes), "{report}");
+    let forces: Vec<f64> = episodes
+        .iter()
+        .filter_map(|e| e["max_force"].as_f64())
+        .collect();
+    let mean = forces.iter().sum::<f64>() / forces.len() as f64;
+    let reported = report["max_force_mean"].as_f64().expect("max_force_mean");
+    assert!((mean - reported).abs() < 1e-9, "{mean} vs {reported}");
+    // One episode rerun alone by its seed ends the same way.
+    let second = &episodes[1];
+    let alone = lac(&[
+        "eval",
+        "--policy",
+        "scripted",
+        "--scenario",
+        "hole-error",
+        "--episodes",
+        "1",
+        "--seed",
+        "2000001",
+        "--json",
+        "--per-episode",
+    ]);
+    assert_eq!(alone.status.code(), Some(0), "{}", stderr(&alone));
+    let alone: serde_json::Value = serde_json::from_str(&stdout(&alone)).expect("one JSON");
+    assert_eq!(&alone["episodes"][0], second);
 }
 
 #[test]

@@ -316,6 +316,9 @@ pub struct EvalArgs {
     /// Record every episode to DIR/<scenario>-<seed>.mcap (MCAP; plays back in Foxglove).
     #[arg(long, value_name = "DIR")]
     pub record: Option<PathBuf>,
+    /// Also list every episode, in seed order: its seed, outcome, steps and maximum contact force.
+    #[arg(long)]
+    pub per_episode: bool,
 }
 
 /// `lac replay`.

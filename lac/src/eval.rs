@@ -185,6 +185,9 @@ pub fn run(args: &EvalArgs, config: Option<&std::path::Path>) -> Result<ExitCode
         }
         fields.insert("first_seed".into(), args.seed.into());
         fields.insert("wall_s".into(), started.elapsed().as_secs_f64().into());
+        if args.per_episode {
+            fields.insert("episodes".into(), per_episode(&episodes, args.seed));
+        }
         reports.push(json);
     }
     let json = if reports.len() == 1 {
@@ -198,6 +201,23 @@ pub fn run(args: &EvalArgs, config: Option<&std::path::Path>) -> Result<ExitCode
         print(format_args!("{}", serde_json::to_string_pretty(&json)?))?;
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// `--per-episode`: each episode's seed (`first_seed + i`), outcome, steps and maximum force, so
+/// a failure can be rerun alone (`--seed S --episodes 1 --record DIR`).
+fn per_episode(episodes: &[Episode], first_seed: u64) -> serde_json::Value {
+    episodes
+        .iter()
+        .zip(first_seed..)
+        .map(|(e, seed)| {
+            serde_json::json!({
+                "seed": seed,
+                "outcome": lac_record::outcome_name(e.outcome),
+                "steps": e.steps,
+                "max_force": e.max_force,
+            })
+        })
+        .collect()
 }
 
 /// Where and with what metadata `--record` writes each episode.
