@@ -563,21 +563,25 @@ fn eval_scripted_reports_its_episodes_as_one_json_object() {
 
 #[test]
 fn eval_per_episode_lists_each_seed_with_what_the_summary_counts() {
-    let output = lac(&[
-        "eval",
-        "--policy",
-        "scripted",
-        "--scenario",
-        "hole-error",
-        "--episodes",
-        "3",
-        "--seed",
-        "2000000",
-        "--json",
-        "--per-episode",
-    ]);
-    assert_eq!(output.status.code(), Some(0), "{}", stderr(&output));
-    let report: serde_json::Value = serde_json::from_str(&stdout(&output)).expect("one JSON");
+    // The scripted policy's hole-error episodes from `seed`, with the per-episode list.
+    let per_episode = |episodes: &str, seed: &str| -> serde_json::Value {
+        let output = lac(&[
+            "eval",
+            "--policy",
+            "scripted",
+            "--scenario",
+            "hole-error",
+            "--episodes",
+            episodes,
+            "--seed",
+            seed,
+            "--json",
+            "--per-episode",
+        ]);
+        assert_eq!(output.status.code(), Some(0), "{}", stderr(&output));
+        serde_json::from_str(&stdout(&output)).expect("one JSON object")
+    };
+    let report = per_episode("3", "2000000");
     let episodes = report["episodes"].as_array().expect("episodes");
     let seeds: Vec<u64> = episodes.iter().filter_map(|e| e["seed"].as_u64()).collect();
     assert_eq!(seeds, [2_000_000, 2_000_001, 2_000_002], "{report}");
@@ -606,27 +610,13 @@ fn eval_per_episode_lists_each_seed_with_what_the_summary_counts() {
         .iter()
         .filter_map(|e| e["max_force"].as_f64())
         .collect();
+    assert_eq!(forces.len(), 3, "{report}");
     let mean = forces.iter().sum::<f64>() / forces.len() as f64;
     let reported = report["max_force_mean"].as_f64().expect("max_force_mean");
     assert!((mean - reported).abs() < 1e-9, "{mean} vs {reported}");
     // One episode rerun alone by its seed ends the same way.
-    let second = &episodes[1];
-    let alone = lac(&[
-        "eval",
-        "--policy",
-        "scripted",
-        "--scenario",
-        "hole-error",
-        "--episodes",
-        "1",
-        "--seed",
-        "2000001",
-        "--json",
-        "--per-episode",
-    ]);
-    assert_eq!(alone.status.code(), Some(0), "{}", stderr(&alone));
-    let alone: serde_json::Value = serde_json::from_str(&stdout(&alone)).expect("one JSON");
-    assert_eq!(&alone["episodes"][0], second);
+    let alone = per_episode("1", "2000001");
+    assert_eq!(alone["episodes"][0], episodes[1]);
 }
 
 #[test]
