@@ -58,15 +58,22 @@ fn the_api_returns_what_was_published_and_counts_bad_telemetry() {
     let published = 10 + 3 + 2 + 2 + 1 + 1 + 3;
 
     let stats = until_stats(addr, Duration::from_secs(10), "every message", |s| {
-        // At least: one probe heartbeat may still have been on its way at `before`.
+        // The total alone is not enough: readiness probes (actor 0's heartbeats) still on
+        // their way at `before` count too, so it can be reached before the last bad message
+        // is in. Each kind this test alone publishes must be complete as well.
+        let a = &s["accepted"];
         s["received"].as_u64() >= Some(received_before + published)
+            && a["episode"] == 11
+            && a["learner"] == 3
+            && a["eval"] == 2
+            && a["forces"] == 2
+            && s["dropped_total"] == 3
     });
     assert_eq!(
         stats["dropped"],
         json!({"key_mismatch": 1, "truncated": 1, "wrong_version": 1}),
         "{stats:#}"
     );
-    assert_eq!(stats["dropped_total"], 3);
     assert_eq!(stats["zenoh_connected"], true);
 
     let series = http::get_json(addr, &format!("/api/series?run={RUN}"));
