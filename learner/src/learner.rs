@@ -57,6 +57,8 @@ struct Workspace {
     target_q: [Vec<f32>; 2],
     y: Vec<f32>,
     dq: [Vec<f32>; 2],
+    /// The actor step's rows per critic: those where it is the smaller (ties in both).
+    min_rows: [Vec<usize>; 2],
     da: Vec<f32>,
     dlogp: Vec<f32>,
 }
@@ -195,6 +197,7 @@ impl Learner {
             target_q: [vec![0.0; b], vec![0.0; b]],
             y: vec![0.0; b],
             dq: [vec![0.0; b], vec![0.0; b]],
+            min_rows: [vec![0; b], vec![0; b]],
             da: vec![0.0; b * a],
             dlogp: vec![0.0; b],
         };
@@ -491,25 +494,32 @@ impl Learner {
         let mut actor_loss = 0.0f64;
         let mut logp_sum = 0.0f64;
         let inv_b = 1.0 / b as f32;
+        let mut counts = [0usize; 2];
         for j in 0..b {
             let (q1, q2) = (self.ws.target_q[0][j], self.ws.target_q[1][j]);
             let logp = self.ws.actor.logp[j];
             actor_loss += f64::from(alpha * logp - q1.min(q2));
             logp_sum += f64::from(logp);
             // d/dQ_i of -min(Q1, Q2): to the smaller one; split evenly on a tie (as torch.min).
-            let (d1, d2) = match q1.partial_cmp(&q2) {
-                Some(std::cmp::Ordering::Less) => (-inv_b, 0.0),
-                Some(std::cmp::Ordering::Greater) => (0.0, -inv_b),
-                _ => (-0.5 * inv_b, -0.5 * inv_b),
+            // A critic is differentiated on the rows it has a gradient from, about half each.
+            let to = match q1.partial_cmp(&q2) {
+                Some(std::cmp::Ordering::Less) => [Some(-inv_b), None],
+                Some(std::cmp::Ordering::Greater) => [None, Some(-inv_b)],
+                _ => [Some(-0.5 * inv_b); 2],
             };
-            self.ws.dq[0][j] = d1;
-            self.ws.dq[1][j] = d2;
+            for (i, d) in to.into_iter().enumerate() {
+                if let Some(d) = d {
+                    self.ws.min_rows[i][counts[i]] = j;
+                    self.ws.dq[i][counts[i]] = d;
+                    counts[i] += 1;
+                }
+            }
             self.ws.dlogp[j] = alpha * inv_b;
         }
         actor_loss /= b as f64;
         let logp_mean = logp_sum / b as f64;
         check(actor_loss, "actor", self.updates)?;
-        self.critic_action_grad(b, 2);
+        self.min_critic_action_grad(b, counts);
         self.actor.backward(
             self.actor_p.data(),
             &mut self.actor_g,
@@ -581,30 +591,40 @@ impl Learner {
         }
     }
 
-    /// Sums the action gradients of the first `critics` critics (from `ws.dq`) into `ws.da`.
-    fn critic_action_grad(&mut self, b: usize, critics: usize) {
-        let n = b * self.spaces.action_dim;
+    /// The action gradient of `min(Q1, Q2)` into `ws.da`, from each critic's `counts` rows in
+    /// `ws.min_rows` and their gradients in `ws.dq`.
+    fn min_critic_action_grad(&mut self, b: usize, [k1, k2]: [usize; 2]) {
+        let (n, a) = (b * self.spaces.action_dim, self.spaces.action_dim);
         let [r1, r2] = self.critic_parts.clone();
         let data = self.critic_p.data();
         let [c1, c2] = &self.critics;
         let [w1, w2] = &mut self.ws.critics;
         let [d1, d2] = &self.ws.dq;
-        if critics == 2 {
-            join2(
-                self.params.threads > 1,
-                || c1.backward_action(&data[r1], w1, d1, b, Par::SEQ),
-                || c2.backward_action(&data[r2], w2, d2, b, Par::SEQ),
-            );
-        } else {
-            c1.backward_action(&data[r1], w1, d1, b, Par::SEQ);
-        }
+        let [rows1, rows2] = &self.ws.min_rows;
+        join2(
+            self.params.threads > 1,
+            || c1.backward_action_rows(&data[r1], w1, &rows1[..k1], &d1[..k1], Par::SEQ),
+            || c2.backward_action_rows(&data[r2], w2, &rows2[..k2], &d2[..k2], Par::SEQ),
+        );
         let da = &mut self.ws.da[..n];
-        da.copy_from_slice(&w1.daction[..n]);
-        if critics == 2 {
-            for (d, &g) in da.iter_mut().zip(&w2.daction[..n]) {
-                *d += g;
+        da.fill(0.0);
+        for (w, rows) in [(&*w1, &rows1[..k1]), (&*w2, &rows2[..k2])] {
+            for (&r, g) in rows.iter().zip(w.daction.chunks_exact(a)) {
+                for (d, &g) in da[r * a..(r + 1) * a].iter_mut().zip(g) {
+                    *d += g;
+                }
             }
         }
+    }
+
+    /// The action gradient of `Q1` (from `ws.dq[0]`) into `ws.da`: TD3's actor step.
+    fn critic_action_grad(&mut self, b: usize) {
+        let n = b * self.spaces.action_dim;
+        let r1 = self.critic_parts[0].clone();
+        let data = self.critic_p.data();
+        let w1 = &mut self.ws.critics[0];
+        self.critics[0].backward_action(&data[r1], w1, &self.ws.dq[0], b, Par::SEQ);
+        self.ws.da[..n].copy_from_slice(&w1.daction[..n]);
     }
 
     fn td3(&mut self, batch: &Batch, eps_next: &[f32]) -> Result<UpdateReport, LearnerError> {
@@ -671,7 +691,7 @@ impl Learner {
         let actor_loss = -q[..b].iter().map(|&v| f64::from(v)).sum::<f64>() / b as f64;
         check(actor_loss, "actor", self.updates - 1)?;
         self.ws.dq[0][..b].fill(-1.0 / b as f32);
-        self.critic_action_grad(b, 1);
+        self.critic_action_grad(b);
         self.actor.backward(
             self.actor_p.data(),
             &mut self.actor_g,

@@ -516,6 +516,24 @@ impl Critic {
             .backward(p, g, &mut cache.enc, dfeat, batch, par);
     }
 
+    /// The gradient of the action input for the rows `rows` of the last forward, from their
+    /// `dq: [rows.len()]`, into the first `rows.len()` rows of `cache.daction` in the order of
+    /// `rows`: [`backward_action`](Self::backward_action) for a subset, at its cost.
+    pub fn backward_action_rows(
+        &self,
+        p: &[f32],
+        cache: &mut CriticCache,
+        rows: &[usize],
+        dq: &[f32],
+        par: Par,
+    ) {
+        let (d, a, k) = (self.mlp.in_dim(), self.action_dim, rows.len());
+        let dact = MatMut::new(&mut cache.daction[..k * a], k, a);
+        let dq = MatRef::new(&dq[..k], k, 1);
+        self.mlp
+            .backward_input_rows(p, &mut cache.mlp, rows, dq, d - a, dact, par);
+    }
+
     /// The gradient of the action input from `dq: [batch]` for the last forward, into
     /// `cache.daction` (no parameter gradients: the actor's update).
     pub fn backward_action(

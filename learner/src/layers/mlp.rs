@@ -27,6 +27,9 @@ pub struct MlpCache {
     rows: usize,
     outs: Vec<Vec<f32>>,
     grad: [Vec<f32>; 2],
+    /// Every layer's output for a subset of the rows, gathered by
+    /// [`Mlp::backward_input_rows`].
+    gathered: Vec<Vec<f32>>,
 }
 
 /// The feature-major `[cols][rows]` matrix at the start of `data`, as a `rows × cols` view.
@@ -106,6 +109,11 @@ impl Mlp {
                 .map(|l| vec![0.0; batch * l.out_dim()])
                 .collect(),
             grad: [vec![0.0; batch * widest], vec![0.0; batch * widest]],
+            gathered: self
+                .layers
+                .iter()
+                .map(|l| vec![0.0; batch * l.out_dim()])
+                .collect(),
         }
     }
 
@@ -164,20 +172,77 @@ impl Mlp {
             batch, cache.rows,
             "backward on another batch than the forward's"
         );
+        let x = (grads == ParamGrads::Yes).then_some((g, x));
+        self.backward_on(p, x, &cache.outs, &mut cache.grad, batch, dout, dx, par);
+    }
+
+    /// The input gradient of columns `first..first + dx.cols()` for the rows `rows` of the last
+    /// [`forward`](Self::forward), from their output gradients `dout: [rows.len(), out]`, into
+    /// `dx: [rows.len(), cols]` in the order of `rows`: what [`backward`](Self::backward)
+    /// without parameter gradients gives those rows, at the cost of `rows.len()` rows instead of
+    /// the batch. (The actor's update, where each row's gradient flows into one of two critics.)
+    ///
+    /// # Panics
+    /// If a row is not one of the last forward's.
+    #[allow(clippy::too_many_arguments)]
+    pub fn backward_input_rows(
+        &self,
+        p: &[f32],
+        cache: &mut MlpCache,
+        rows: &[usize],
+        dout: MatRef<'_>,
+        first: usize,
+        dx: MatMut<'_>,
+        par: Par,
+    ) {
+        let (batch, k) = (cache.rows, rows.len());
+        assert!(
+            rows.iter().all(|&r| r < batch),
+            "a row outside the last forward's {batch}"
+        );
+        if k == 0 {
+            return;
+        }
+        let outs = self.layers.iter().zip(&cache.outs).zip(&mut cache.gathered);
+        for ((layer, out), gathered) in outs {
+            let features = out.chunks_exact(batch).zip(gathered.chunks_exact_mut(k));
+            for (src, dst) in features.take(layer.out_dim()) {
+                for (d, &r) in dst.iter_mut().zip(rows) {
+                    *d = src[r];
+                }
+            }
+        }
+        let dx = Some((first, dx));
+        self.backward_on(p, None, &cache.gathered, &mut cache.grad, k, dout, dx, par);
+    }
+
+    /// The backward pass over `batch` rows whose layer outputs are `outs` (feature-major): with
+    /// `params`, their gradients into its `g` from the input `x`.
+    #[allow(clippy::too_many_arguments)]
+    fn backward_on(
+        &self,
+        p: &[f32],
+        mut params: Option<(&mut [f32], MatRef<'_>)>,
+        outs: &[Vec<f32>],
+        [cur, prev]: &mut [Vec<f32>; 2],
+        batch: usize,
+        dout: MatRef<'_>,
+        dx: Option<(usize, MatMut<'_>)>,
+        par: Par,
+    ) {
         let last = self.layers.len() - 1;
-        let [cur, prev] = &mut cache.grad;
         let n_out = batch * self.out_dim();
         feature_major_mut(&mut cur[..n_out], batch, self.out_dim()).copy_from(dout);
         if self.relu_last {
-            simd::relu_backward(&mut cur[..n_out], &cache.outs[last][..n_out]);
+            simd::relu_backward(&mut cur[..n_out], &outs[last][..n_out]);
         }
         for (i, layer) in self.layers.iter().enumerate().rev() {
             let dy = feature_major(cur, batch, layer.out_dim());
-            let input = match i {
-                0 => x,
-                _ => feature_major(&cache.outs[i - 1], batch, layer.in_dim()),
-            };
-            if grads == ParamGrads::Yes {
+            if let Some((g, x)) = params.as_mut() {
+                let input = match i {
+                    0 => *x,
+                    _ => feature_major(&outs[i - 1], batch, layer.in_dim()),
+                };
                 layer.backward_params(g, input, dy, par);
             }
             if i > 0 {
@@ -190,7 +255,7 @@ impl Mlp {
                     false,
                     par,
                 );
-                simd::relu_backward(&mut prev[..n_in], &cache.outs[i - 1][..n_in]);
+                simd::relu_backward(&mut prev[..n_in], &outs[i - 1][..n_in]);
                 std::mem::swap(cur, prev);
             }
         }

@@ -415,6 +415,53 @@ fn actor_backward_matches_finite_differences() {
     actor_check(Algorithm::Sac, EncoderKind::LastSample);
 }
 
+/// The actor's update differentiates each critic on a subset of the rows (where it is the
+/// smaller): a row's action gradient must be the whole batch's for that row.
+#[test]
+fn critic_action_gradient_of_some_rows_is_the_whole_batchs_for_those_rows() {
+    for encoder in [EncoderKind::Lstm, EncoderKind::LastSample] {
+        let params = LearnerParams {
+            encoder,
+            ..small_params()
+        };
+        let (b, a) = (16, SPACES.action_dim);
+        let mut rng = Rng::seed_from(9);
+        let mut store = ParamStore::new();
+        let critic = Critic::new(&mut store.builder("critic2", &mut rng), &SPACES, &params);
+        let f = SPACES.force_steps * SPACES.force_channels;
+        let motion = normals(&mut rng, b * SPACES.motion_dim);
+        let forces = normals(&mut rng, b * f);
+        let action: Vec<f32> = normals(&mut rng, b * a).iter().map(|v| v.tanh()).collect();
+        let dq = normals(&mut rng, b);
+        let mut cache = critic.cache(b);
+        let p = store.data();
+        critic.forward(p, &motion, &forces, &action, b, &mut cache, Par::SEQ);
+        critic.backward_action(p, &mut cache, &dq, b, Par::SEQ);
+        let whole = cache.daction.clone();
+
+        let rows = [11, 2, 5, 14, 0, 5];
+        let dq_rows: Vec<f32> = rows.iter().map(|&r| dq[r]).collect();
+        cache.daction.fill(f32::NAN);
+        critic.backward_action_rows(p, &mut cache, &rows, &dq_rows, Par::SEQ);
+        for (j, &r) in rows.iter().enumerate() {
+            let (got, want) = (&cache.daction[j * a..][..a], &whole[r * a..][..a]);
+            for (&g, &w) in got.iter().zip(want) {
+                assert!(
+                    (g - w).abs() <= 1e-6 * w.abs().max(1e-3),
+                    "{encoder:?} row {r}: {got:?} against {want:?}"
+                );
+            }
+        }
+        assert!(cache.daction[rows.len() * a..].iter().all(|v| v.is_nan()));
+        cache.daction.fill(f32::NAN);
+        critic.backward_action_rows(p, &mut cache, &[], &[], Par::SEQ);
+        assert!(
+            cache.daction.iter().all(|v| v.is_nan()),
+            "no rows, no writes"
+        );
+    }
+}
+
 #[test]
 fn critic_backward_matches_finite_differences() {
     for encoder in [EncoderKind::Lstm, EncoderKind::LastSample] {
