@@ -236,6 +236,16 @@ fn report_evaluates_the_runs_it_finds_and_says_what_is_missing() {
     let runs = scratch.0.join("runs");
     fake_run(&runs, "lac", 1, true);
     fake_run(&runs, "lac", 2, false);
+    // Seed 2 says which commit trained it (`run.json`, as `lac train` writes it); seed 1 is
+    // from before that record.
+    let record = serde_json::json!({"sessions": [{
+        "git_commit": "0123456789abcdef0123456789abcdef01234567",
+        "started_unix_s": 1_700_000_000u64,
+        "argv": ["lac", "train", "--local"],
+        "config": "configs/lac.toml",
+        "seed": 2,
+    }]});
+    std::fs::write(runs.join("lac/seed-2/run.json"), record.to_string()).expect("run.json");
     // Seed 1 also has a policy that validation selected (`lac train --select`): the report
     // evaluates that one, not the last checkpoint.
     let seed_1 = runs.join("lac/seed-1");
@@ -357,7 +367,10 @@ fn report_evaluates_the_runs_it_finds_and_says_what_is_missing() {
     let md = std::fs::read_to_string(out.join("report.md")).expect("report.md");
     assert!(md.contains("| TD3 | `td3.toml` | not trained"), "{md}");
     assert!(
-        md.contains("| LAC | `lac.toml` | 1, 2 | 1 | s1: selected at 7k |"),
+        md.contains(
+            "| LAC | `lac.toml` | 1, 2 | 1 | s1: selected at 7k | s1: not recorded, s2: \
+             `0123456` |"
+        ),
         "{md}"
     );
     assert!(
@@ -402,6 +415,8 @@ fn report_evaluates_the_runs_it_finds_and_says_what_is_missing() {
     assert!(out.join("runs/lac/seed-1/selection.csv").is_file());
     assert!(!out.join("runs/lac/seed-1/policy.safetensors").exists());
     assert!(out.join("runs/lac/seed-2/curve.csv").is_file());
+    assert!(out.join("runs/lac/seed-2/run.json").is_file());
+    assert!(!out.join("runs/lac/seed-1/run.json").exists());
     assert!(!out.join("runs/lac/seed-2/policy.safetensors").exists());
     let again = scratch.0.join("again");
     let output = lac(&[
@@ -425,6 +440,11 @@ fn report_evaluates_the_runs_it_finds_and_says_what_is_missing() {
     assert_eq!(
         second["algorithms"][0]["runs"][0]["selected_env_steps"], 7000,
         "the kept run is still the selected policy"
+    );
+    assert_eq!(
+        second["algorithms"][0]["runs"][1]["trained_at"],
+        serde_json::json!(["0123456789abcdef0123456789abcdef01234567"]),
+        "the kept run still says what trained it"
     );
     for figure in [
         "training-return",
@@ -507,6 +527,18 @@ fn report_refuses_no_runs_and_a_checkpoint_of_another_config() {
     assert!(
         err.contains("lac-fixed-imp/seed-1/learner.safetensors under lac-fixed-imp.toml")
             && err.contains("trained for"),
+        "{err}"
+    );
+    assert!(!out.join("report.md").exists(), "nothing written");
+    // A run record that is not one is named, not skipped.
+    let runs = scratch.0.join("runs-2");
+    fake_run(&runs, "lac", 1, false);
+    std::fs::write(runs.join("lac/seed-1/run.json"), "{\"sessions\": 3}").expect("write");
+    let output = args(&runs);
+    assert_eq!(output.status.code(), Some(1));
+    let err = stderr(&output);
+    assert!(
+        err.contains("lac/seed-1/run.json is not a run record"),
         "{err}"
     );
     assert!(!out.join("report.md").exists(), "nothing written");
@@ -658,7 +690,7 @@ fn train_local_learns_checkpoints_and_resumes() {
     let out = scratch.0.join("run");
     let config = config.to_str().expect("utf-8 path");
     let out_s = out.to_str().expect("utf-8 path");
-    let train = |steps: &str, resume: bool| {
+    let run = |config: &str, steps: &str, resume: bool| {
         let mut args = vec![
             "--config",
             config,
@@ -676,19 +708,50 @@ fn train_local_learns_checkpoints_and_resumes() {
         if resume {
             args.push("--resume");
         }
-        let output = lac(&args);
+        lac(&args)
+    };
+    let train = |config: &str, steps: &str, resume: bool| {
+        let output = run(config, steps, resume);
         assert_eq!(output.status.code(), Some(0), "{}", stderr(&output));
         serde_json::from_str::<serde_json::Value>(&stdout(&output)).expect("one JSON summary")
     };
-    let first = train("150", false);
+    let record = || -> serde_json::Value {
+        let text = std::fs::read_to_string(out.join("run.json")).expect("run.json");
+        serde_json::from_str(&text).expect("run.json is JSON")
+    };
+    let first = train(config, "150", false);
+    // The run records the config it trains under, verbatim, and who trained it.
+    assert_eq!(
+        std::fs::read(out.join("config.toml")).expect("config.toml"),
+        std::fs::read(config).expect("config")
+    );
+    let sessions = record()["sessions"].clone();
+    assert_eq!(sessions.as_array().map(Vec::len), Some(1), "{sessions}");
+    assert_eq!(
+        sessions[0]["git_commit"],
+        env!("LAC_GIT_COMMIT"),
+        "{sessions}"
+    );
+    assert_eq!(sessions[0]["seed"], 1, "{sessions}");
+    assert_eq!(sessions[0]["config"], config, "{sessions}");
+    assert!(
+        sessions[0]["argv"]
+            .as_array()
+            .is_some_and(|a| a.iter().any(|x| x == "--local")),
+        "{sessions}"
+    );
     let steps = first["env_steps"].as_u64().expect("env_steps");
     assert!(steps >= 150, "{first}");
     assert!(first["updates"].as_u64().expect("updates") > 0, "{first}");
     assert!(out.join("learner.safetensors").exists() && out.join("replay.safetensors").exists());
     let curve = std::fs::read_to_string(out.join("curve.csv")).expect("curve.csv");
     assert!(curve.lines().count() >= 2, "{curve}");
-    // Resuming continues from the checkpoint's counters, not from zero.
-    let second = train("250", true);
+    // Resuming continues from the checkpoint's counters, not from zero, under the same
+    // settings (a comment more in the file is the same config).
+    let commented = scratch.0.join("commented.toml");
+    let text = std::fs::read_to_string(config).expect("config");
+    std::fs::write(&commented, format!("# the same settings\n{text}")).expect("write");
+    let second = train(commented.to_str().expect("utf-8 path"), "250", true);
     assert!(
         second["env_steps"].as_u64().expect("env_steps") >= 250,
         "{second}"
@@ -722,6 +785,29 @@ fn train_local_learns_checkpoints_and_resumes() {
             .filter(|l| l.starts_with("episode,"))
             .count(),
         1
+    );
+    let sessions = record()["sessions"].clone();
+    assert_eq!(sessions.as_array().map(Vec::len), Some(2), "{sessions}");
+    assert_eq!(
+        std::fs::read(out.join("config.toml")).expect("config.toml"),
+        std::fs::read(config).expect("config"),
+        "the run keeps the config it started with"
+    );
+    // Other settings are refused, naming the section, and the run is left as it was.
+    let other = scratch.0.join("other.toml");
+    std::fs::write(&other, text.replace("batch_size = 16", "batch_size = 32")).expect("write");
+    let checkpoint_before = std::fs::read(out.join("learner.safetensors")).expect("checkpoint");
+    let refused = run(other.to_str().expect("utf-8 path"), "350", true);
+    assert_eq!(refused.status.code(), Some(1), "{}", stderr(&refused));
+    let message = stderr(&refused);
+    assert!(
+        message.contains("is not the config the run") && message.contains("[sac] differ"),
+        "{message}"
+    );
+    assert_eq!(record()["sessions"], sessions);
+    assert_eq!(
+        std::fs::read(out.join("learner.safetensors")).expect("checkpoint"),
+        checkpoint_before
     );
     // The checkpoint evaluates on its mean action.
     let checkpoint = out.join("learner.safetensors");

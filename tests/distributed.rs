@@ -228,6 +228,22 @@ fn two_actors_train_with_the_learner_over_loopback() {
         learner::train::learner_file(&out).exists(),
         "no final checkpoint"
     );
+    // The learner recorded what trained the run: its config and the commit.
+    assert!(out.join("config.toml").is_file(), "no config.toml");
+    let record: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("run.json")).expect("run.json"))
+            .expect("run.json is JSON");
+    assert_eq!(
+        record["sessions"][0]["git_commit"],
+        env!("LAC_GIT_COMMIT"),
+        "{record}"
+    );
+    assert!(
+        record["sessions"][0]["argv"]
+            .as_array()
+            .is_some_and(|a| a.iter().any(|x| x == "learner")),
+        "the learner's own command line: {record}"
+    );
     // No process of the run outlives the launcher.
     let needle = out.display().to_string();
     for entry in std::fs::read_dir("/proc").expect("/proc") {
@@ -453,7 +469,7 @@ fn a_killed_actor_rejoins_and_a_restarted_learner_resumes() {
         .expect("learner summary");
     let version = stopped["weights_version"].as_u64().expect("version");
     watch.drain();
-    let _second = learner(&config, port, &out, 1_000_000);
+    let mut second = learner(&config, port, &out, 1_000_000);
     let resumed = watch.until(Duration::from_secs(90), "a resumed learner", |_| true);
     assert!(
         resumed.updates >= stopped["updates"].as_u64().expect("updates"),
@@ -463,6 +479,19 @@ fn a_killed_actor_rejoins_and_a_restarted_learner_resumes() {
         Duration::from_secs(90),
         "newer weights after the restart",
         |t| t.weights_version > version && t.env_steps > resumed.env_steps,
+    );
+    // The run's record has both learners' sessions; the second stops as cleanly, before the
+    // folder goes (a running learner still writes into it).
+    second.terminate();
+    let (status, stdout) = second.finish(Duration::from_secs(30));
+    assert!(status.success(), "{status}\n{stdout}");
+    let record: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("run.json")).expect("run.json"))
+            .expect("run.json is JSON");
+    assert_eq!(
+        record["sessions"].as_array().map(Vec::len),
+        Some(2),
+        "{record}"
     );
     std::fs::remove_dir_all(&dir).expect("clean up");
 }

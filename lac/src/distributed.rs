@@ -80,6 +80,10 @@ pub fn learner(args: &LearnerArgs, config: Option<&Path>) -> Result<ExitCode> {
         ),
     };
     let dir = run_dir(args.out.as_ref(), &cfg.run.name, seed);
+    std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    // The service resumes from a checkpoint it finds; the record says so.
+    let resuming = learner::train::learner_file(&dir).exists();
+    crate::run_record::begin(&dir, &path, &cfg, seed, resuming)?;
     let service_cfg = ServiceConfig {
         run: cfg.run.name.clone(),
         transport,

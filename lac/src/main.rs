@@ -18,6 +18,7 @@ mod plot;
 mod priority;
 mod replay;
 mod report;
+mod run_record;
 mod select;
 mod train;
 mod ur_sim;

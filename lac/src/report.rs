@@ -38,6 +38,7 @@ use serde::Serialize;
 use crate::cli::{EvalScenario, ReportArgs};
 use crate::eval::{self, Agent, Episode, Plan, Sink, Summary};
 use crate::plot::{self, Band, BandPoint, Chart, EvalRow, Series, XTicks};
+use crate::run_record;
 use crate::select::{self, SELECTED_FILE, SELECTION_CSV};
 
 /// The paper's five algorithms (section V.A) in its order, and their configs.
@@ -198,6 +199,8 @@ struct Run {
     /// Environment steps and wall-clock seconds at the curve's last row.
     env_steps: Option<f64>,
     wall_s: Option<f64>,
+    /// The commits its training ran on (`run.json`), `None` for a run from before that record.
+    trained_at: Option<Vec<String>>,
 }
 
 /// One scenario's evaluations of an algorithm: pooled over its checkpoints, and per seed.
@@ -450,6 +453,8 @@ fn find_runs(dir: &Path) -> Result<Vec<Run>> {
             _ => None,
         };
         let last = curve.as_ref().and_then(|c| c.last().copied());
+        let trained_at =
+            run_record::read(&path)?.map(|r| r.commits().into_iter().map(str::to_owned).collect());
         runs.push(Run {
             seed,
             dir: path,
@@ -458,6 +463,7 @@ fn find_runs(dir: &Path) -> Result<Vec<Run>> {
             selected_env_steps,
             env_steps: last.map(|r| r.env_steps),
             wall_s: last.map(|r| r.wall_s),
+            trained_at,
         });
     }
     runs.sort_by_key(|r| r.seed);
@@ -482,8 +488,13 @@ fn keep_runs(dir: &Path, results: &[AlgorithmResult]) -> Result<Option<PathBuf>>
             }
             std::fs::create_dir_all(&to)
                 .with_context(|| format!("cannot create {}", to.display()))?;
-            if run.curve.is_some() {
-                let (from, into) = (run.dir.join("curve.csv"), to.join("curve.csv"));
+            let kept = [
+                "curve.csv",
+                run_record::RECORD_FILE,
+                run_record::CONFIG_FILE,
+            ];
+            for file in kept.iter().filter(|f| run.dir.join(f).is_file()) {
+                let (from, into) = (run.dir.join(file), to.join(file));
                 std::fs::copy(&from, &into).with_context(|| {
                     format!("cannot copy {} to {}", from.display(), into.display())
                 })?;
@@ -719,6 +730,30 @@ fn checkpoints_evaluated(runs: &[Run]) -> String {
         })
         .collect::<Vec<_>>()
         .join(", ")
+}
+
+/// The commits `runs` were trained on, short: one for all when they agree, else per seed;
+/// runs from before `run.json` are "not recorded".
+fn trained_at(runs: &[Run]) -> String {
+    let each = |r: &Run| match &r.trained_at {
+        Some(commits) if !commits.is_empty() => commits
+            .iter()
+            .map(|c| format!("`{}`", &c[..c.len().min(7)]))
+            .collect::<Vec<_>>()
+            .join(" + "),
+        _ => "not recorded".to_owned(),
+    };
+    let all: Vec<String> = runs.iter().map(each).collect();
+    match all.first() {
+        None => "-".into(),
+        Some(first) if all.iter().all(|a| a == first) => first.clone(),
+        Some(_) => runs
+            .iter()
+            .zip(&all)
+            .map(|(r, a)| format!("s{}: {a}", r.seed))
+            .collect::<Vec<_>>()
+            .join(", "),
+    }
 }
 
 /// The mean of a band's last `n` points (the converged value of a curve).
@@ -1231,9 +1266,9 @@ fn markdown(c: &Page<'_>) -> String {
     let _ = writeln!(m, "## The runs\n");
     let _ = writeln!(
         m,
-        "| algorithm | config | seeds with a curve | seeds with a checkpoint | checkpoint evaluated | env steps (last evaluation) | wall-clock (s) | evaluation success, mean of the last 5 |"
+        "| algorithm | config | seeds with a curve | seeds with a checkpoint | checkpoint evaluated | trained at commit | env steps (last evaluation) | wall-clock (s) | evaluation success, mean of the last 5 |"
     );
-    let _ = writeln!(m, "| --- | --- | --- | --- | --- | --- | --- | --- |");
+    let _ = writeln!(m, "| --- | --- | --- | --- | --- | --- | --- | --- | --- |");
     for a in c.results {
         let seeds = |f: &dyn Fn(&Run) -> bool| {
             let s: Vec<String> = a
@@ -1272,7 +1307,7 @@ fn markdown(c: &Page<'_>) -> String {
         if a.runs.is_empty() {
             let _ = writeln!(
                 m,
-                "| {name} | `{config}` | not trained: no `{}/{}/seed-<N>/` | - | - | - | - | - |",
+                "| {name} | `{config}` | not trained: no `{}/{}/seed-<N>/` | - | - | - | - | - | - |",
                 c.args.runs.display(),
                 a.run_name
             );
@@ -1280,10 +1315,11 @@ fn markdown(c: &Page<'_>) -> String {
         }
         let _ = writeln!(
             m,
-            "| {name} | `{config}` | {} | {} | {} | {} | {} | {} |",
+            "| {name} | `{config}` | {} | {} | {} | {} | {} | {} | {} |",
             seeds(&|r| r.curve.is_some()),
             seeds(&|r| r.checkpoint.is_some()),
             checkpoints_evaluated(&a.runs),
+            trained_at(&a.runs),
             list(&|r| r.env_steps),
             list(&|r| r.wall_s),
             tail_mean(&a.success_band, 5).map_or("-".into(), |x| format!("{x:.0} %")),

@@ -1,8 +1,8 @@
 //! `lac train --local`: one process, the simulated environment and the learner together, no
 //! transport: the baseline for distributed training and the debugging path. It logs every
 //! episode to `episodes.csv`, evaluates the deterministic policy on a fixed seed set every
-//! `--eval-every` environment steps into `curve.csv`, and checkpoints into the run directory;
-//! with `--select`, it also keeps the policy that validates best (`select.rs`).
+//! `--eval-every` environment steps into `curve.csv`, and checkpoints into the run directory,
+//! beside the record of its config and sessions (`run_record.rs`); with `--select`, it also keeps the policy that validates best (`select.rs`).
 
 use std::fmt::Write as _;
 use std::io::Write as _;
@@ -19,7 +19,7 @@ use learner::{LearnerParams, Policy, Trainer, evaluate};
 
 use crate::cli::TrainArgs;
 use crate::select::Selection;
-use crate::{config_file, print};
+use crate::{config_file, print, run_record};
 
 /// Runs `lac train`.
 pub fn run(args: &TrainArgs, config: Option<&Path>) -> Result<ExitCode> {
@@ -47,6 +47,7 @@ pub fn run(args: &TrainArgs, config: Option<&Path>) -> Result<ExitCode> {
     let env = PegInHoleEnv::new(EnvParams::training(&cfg));
     let env_params = EnvParams::from_config(&cfg, Scenario::NOMINAL);
     let resuming = args.resume && learner_file(&dir).exists();
+    run_record::begin(&dir, &path, &cfg, seed, resuming)?;
     let mut trainer = if resuming {
         tracing::info!(dir = %dir.display(), "resuming");
         Trainer::resume(env, &params, &dir)?
