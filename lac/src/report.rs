@@ -8,7 +8,8 @@
 //! writes it: its `curve.csv` feeds the training curves, its `learner.safetensors` the
 //! evaluations (nominal, hole error, the four materials: `lac eval`'s scenarios and seeds; a
 //! `policy.safetensors`, the actor alone, does as well; a `selected.safetensors`, the policy
-//! `lac train --select` validated best, goes first, and the runs table says so). The report
+//! `lac train --select` validated best, goes first, and the runs table says so; its `run.json`,
+//! when it has one, gives the commits it was trained at). The report
 //! keeps what it is made of
 //! under `<out>/runs/` in that layout, curves and policies, so that it can be made again from
 //! the results folder alone (`lac report --runs results/runs`). An
