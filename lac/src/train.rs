@@ -2,7 +2,8 @@
 //! transport: the baseline for distributed training and the debugging path. It logs every
 //! episode to `episodes.csv`, evaluates the deterministic policy on a fixed seed set every
 //! `--eval-every` environment steps into `curve.csv`, and checkpoints into the run directory,
-//! beside the record of its config and sessions (`run_record.rs`); with `--select`, it also keeps the policy that validates best (`select.rs`).
+//! beside the record of its config and sessions (`run_record.rs`); with `--select`, it also
+//! keeps the policy that validates best (`select.rs`).
 
 use std::fmt::Write as _;
 use std::io::Write as _;
