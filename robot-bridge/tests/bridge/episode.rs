@@ -18,7 +18,7 @@ use robot_bridge::emulator::coupled::{CoupledPair, CoupledView};
 use robot_bridge::emulator::{Emulator, EmulatorConfig, RuntimeState};
 use robot_bridge::hotswap::{WeightsCheck, swap_channel};
 use robot_bridge::link::{Dashboard, Link, LinkError};
-use robot_bridge::run::{CycleTiming, RunError, RunOptions, run_episode};
+use robot_bridge::run::{CycleTiming, EpisodeReport, RunError, RunOptions, run_episode};
 use robot_bridge::safety::Decision;
 use std::net::Ipv4Addr;
 use std::sync::mpsc;
@@ -135,13 +135,15 @@ fn a_fresh_policy_on_the_planner_inserts_the_peg_through_both_emulated_arms() {
     // Not asserted: that the peg touched the hole. An insertion this well aligned can touch
     // nothing (CI saw one); the frames and signs are checked all the same, since the weight
     // is in every sample.
-    // The loop kept the controllers' pace: 2 ms periods on average, and (the emulated
-    // controllers sharing the cores with other tests) at most 5 % later than 1.5 periods;
-    // `lac bench bridge` measures the jitter itself.
+    // The loop kept the controllers' pace: 2 ms periods on average, and the bridge's own
+    // share of a cycle (state in to targets out) under one period on 99 % of them. Not
+    // asserted: periods beyond 1.5 controller periods. The emulated controllers are threads
+    // on the same 2 cores, so their beat slips with whatever else the machine runs (under 3
+    // CPU hogs in another session: 33-59 of 775 periods late while the bridge's own share
+    // stayed under 2 ms on all but 0-3); `lac bench bridge` measures the jitter itself.
     let mean = report.periods.iter().sum::<f64>() / report.periods.len() as f64;
     assert!((mean - 0.002).abs() < 2e-4, "mean period {mean}");
-    let missed = report.missed_cycles();
-    assert!(missed * 20 < report.periods.len(), "{missed} missed cycles");
+    assert_bridge_kept_up(&report);
     assert!(view.fault().is_none());
 }
 
@@ -175,18 +177,22 @@ fn a_policy_swapped_in_mid_episode_takes_over_and_bad_ones_are_refused() {
         refused
     });
     let mut versions = Vec::new();
+    let mut swap_latency = None;
     let mut told = Some(at_cycle);
     let report = run_episode(
         &mut rig.links,
         control_params(&env),
         &mut active,
         &RunOptions::default(),
-        &mut |r: &CycleRecord, _: &CycleTiming| {
+        &mut |r: &CycleRecord, t: &CycleTiming| {
             if r.cycle == 100 {
                 told.take().unwrap().send(r.cycle).unwrap();
             }
             if r.policy_step {
                 versions.push(r.policy_version);
+            }
+            if r.swapped.is_some() {
+                swap_latency = Some(t.latency);
             }
             true
         },
@@ -202,7 +208,29 @@ fn a_policy_swapped_in_mid_episode_takes_over_and_bad_ones_are_refused() {
     assert_eq!(versions.first(), Some(&1));
     assert_eq!(versions.last(), Some(&2));
     assert_eq!(report.outcome, Outcome::Success, "{report:?}");
-    assert!(report.missed_cycles() * 20 < report.periods.len());
+    // The swap is a pointer swap between two cycles: its cycle took the bridge less than one
+    // controller period (0.05-0.2 ms measured, idle and under load), and the others kept up.
+    let swap_latency = swap_latency.expect("the swap's cycle wrote targets");
+    assert!(
+        swap_latency < report.nominal_period,
+        "the swap's cycle took {swap_latency} s"
+    );
+    assert_bridge_kept_up(&report);
+}
+
+/// The bridge's own share of a cycle (its state in to its targets out) stayed under one
+/// controller period on at least 99 % of the commanded cycles.
+fn assert_bridge_kept_up(report: &EpisodeReport) {
+    let over = report
+        .latencies
+        .iter()
+        .filter(|l| **l > report.nominal_period)
+        .count();
+    assert!(
+        over * 100 <= report.latencies.len(),
+        "{over} of {} cycles took the bridge longer than a period",
+        report.latencies.len()
+    );
 }
 
 #[test]
