@@ -18,7 +18,7 @@ use robot_bridge::emulator::coupled::{CoupledPair, CoupledView};
 use robot_bridge::emulator::{Emulator, EmulatorConfig, RuntimeState};
 use robot_bridge::hotswap::{WeightsCheck, swap_channel};
 use robot_bridge::link::{Dashboard, Link, LinkError};
-use robot_bridge::run::{CycleTiming, EpisodeReport, RunError, RunOptions, run_episode};
+use robot_bridge::run::{CycleTiming, RunError, RunOptions, run_episode};
 use robot_bridge::safety::Decision;
 use std::net::Ipv4Addr;
 use std::sync::mpsc;
@@ -139,11 +139,20 @@ fn a_fresh_policy_on_the_planner_inserts_the_peg_through_both_emulated_arms() {
     // share of a cycle (state in to targets out) under one period on 99 % of them. Not
     // asserted: periods beyond 1.5 controller periods. The emulated controllers are threads
     // on the same 2 cores, so their beat slips with whatever else the machine runs (under 3
-    // CPU hogs in another session: 33-59 of 775 periods late while the bridge's own share
+    // CPU hogs in another session: 33-59 of 750-776 periods late while the bridge's own share
     // stayed under 2 ms on all but 0-3); `lac bench bridge` measures the jitter itself.
     let mean = report.periods.iter().sum::<f64>() / report.periods.len() as f64;
     assert!((mean - 0.002).abs() < 2e-4, "mean period {mean}");
-    assert_bridge_kept_up(&report);
+    let over = report
+        .latencies
+        .iter()
+        .filter(|l| **l > report.nominal_period)
+        .count();
+    assert!(
+        over * 100 <= report.latencies.len(),
+        "{over} of {} cycles took the bridge longer than a period",
+        report.latencies.len()
+    );
     assert!(view.fault().is_none());
 }
 
@@ -218,21 +227,6 @@ fn a_policy_swapped_in_mid_episode_takes_over_and_bad_ones_are_refused() {
     assert!(
         swap_latency < report.nominal_period,
         "the swap's cycle took {swap_latency} s"
-    );
-}
-
-/// The bridge's own share of a cycle (its state in to its targets out) stayed under one
-/// controller period on at least 99 % of the commanded cycles.
-fn assert_bridge_kept_up(report: &EpisodeReport) {
-    let over = report
-        .latencies
-        .iter()
-        .filter(|l| **l > report.nominal_period)
-        .count();
-    assert!(
-        over * 100 <= report.latencies.len(),
-        "{over} of {} cycles took the bridge longer than a period",
-        report.latencies.len()
     );
 }
 
