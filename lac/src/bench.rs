@@ -217,7 +217,8 @@ fn env(args: &BenchArgs, config: Option<&std::path::Path>) -> Result<ExitCode> {
 /// `lac bench learner`: LAC updates per second (SAC, LSTM encoder, the task's shapes, Table I
 /// sizes, one thread unless `--threads`), beside PyTorch on the identical update in the same run
 /// when a Python with torch is found (`$LAC_TORCH_PYTHON`, `bench/.venv`, or `python3`; see
-/// `bench/setup_torch.sh`), the two alternating in `--rounds` rounds.
+/// `bench/setup_torch.sh`), the two alternating in `--rounds` rounds; with the roofline of the
+/// update (its products' FLOPs against the FMA peak measured before each round).
 fn learner(args: &BenchArgs, config: Option<&std::path::Path>) -> Result<ExitCode> {
     let path = config_file::locate(config)?;
     let cfg = lac_wire::config::load(&path)?;

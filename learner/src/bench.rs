@@ -8,6 +8,11 @@
 //! slow phase that fell on one side only would move the ratio by as much. A Python with torch
 //! comes from `bench/setup_torch.sh`, which makes `bench/.venv`:
 //! `python3 -m venv bench/.venv && bench/.venv/bin/pip install torch numpy`.
+//!
+//! Beside the two rates, the roofline of the update on this machine: the FLOPs of its matrix
+//! products ([`crate::matmul::product_flops`] over the timed updates) against one core's FMA
+//! peak ([`simd::fma_rate`], measured before each round): the fraction of the peak reached, and
+//! the rate no implementation of these products could beat on these cores.
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -21,6 +26,7 @@ use crate::error::LearnerError;
 use crate::learner::Learner;
 use crate::replay::{Batch, ReplayBuffer, Transition};
 use crate::rng::Rng;
+use crate::simd;
 
 /// The real task's shapes: motion state 37, force history 25 steps × 3 channels (F_env at
 /// 500 Hz over one 20 Hz step), action 9.
@@ -30,6 +36,9 @@ pub const LAC_SPACES: Spaces = Spaces {
     force_channels: 3,
     action_dim: 9,
 };
+
+/// Seconds of the FMA-peak measurement before each round of [`compare`].
+const PEAK_SECONDS: f64 = 0.2;
 
 /// The PyTorch reference of the update, run by [`torch_update_rate`].
 pub const TORCH_UPDATE_PY: &str = include_str!("../../bench/torch_update.py");
@@ -45,6 +54,8 @@ pub struct UpdateRate {
     pub updates_per_s: f64,
     /// Threads a matrix product could use.
     pub threads: usize,
+    /// FLOPs of the matrix products the timed updates ran ([`crate::matmul::product_flops`]).
+    pub product_flops: u64,
 }
 
 /// A replay buffer of `len` random transitions for `spaces`.
@@ -113,6 +124,7 @@ impl UpdateTimer {
     /// # Errors
     /// A numeric failure of an update.
     pub fn run(&mut self, seconds: f64) -> Result<UpdateRate, LearnerError> {
+        let flops = crate::matmul::product_flops();
         let start = Instant::now();
         let mut updates = 0u64;
         let mut elapsed = 0.0;
@@ -126,6 +138,7 @@ impl UpdateTimer {
             seconds: elapsed,
             updates_per_s: updates as f64 / elapsed,
             threads: self.threads,
+            product_flops: crate::matmul::product_flops() - flops,
         })
     }
 }
@@ -362,6 +375,13 @@ pub struct Comparison {
     pub torch_skipped: Option<String>,
     /// Each round's updates per second, in the order timed: ours, and PyTorch's right after.
     pub rounds: Vec<(f64, Option<f64>)>,
+    /// FLOPs of the matrix products in one of our updates.
+    pub flops_per_update: f64,
+    /// Each round's FMA peak of one thread ([`simd::fma_rate`], FLOP/s), measured right before
+    /// the round; empty where the CPU has no FMA registers this crate knows.
+    pub round_fma_peaks: Vec<f64>,
+    /// Each round's matrix-product FLOP/s as a fraction of its FMA peak times the threads.
+    pub round_peak_fractions: Vec<f64>,
 }
 
 /// The median of `x` (the mean of the middle two for an even count); `None` if empty.
@@ -387,9 +407,31 @@ impl Comparison {
         )
     }
 
+    /// The FMA peak of one thread, FLOP/s: the median round's.
+    pub fn fma_peak(&self) -> Option<f64> {
+        median(self.round_fma_peaks.clone())
+    }
+
+    /// The matrix products' FLOP/s as a fraction of the FMA peak of the threads used: the median
+    /// of the rounds' fractions, each against the peak measured right before it (the clock of a
+    /// shared machine drifts by a third within a minute).
+    pub fn peak_fraction(&self) -> Option<f64> {
+        median(self.round_peak_fractions.clone())
+    }
+
+    /// Updates per second if every matrix product ran at the threads' FMA peak and nothing
+    /// else took time: the ceiling of this update on this machine.
+    pub fn peak_bound(&self) -> Option<f64> {
+        let peak = self.fma_peak()?;
+        (self.flops_per_update > 0.0)
+            .then(|| peak * self.rust.threads as f64 / self.flops_per_update)
+    }
+
     /// One JSON object: `updates_per_s`, `updates`, `seconds`, `threads`, `rounds` and
     /// `round_updates_per_s`, and when measured `torch_updates_per_s`,
-    /// `round_torch_updates_per_s`, `torch_version` and `ratio` (else `torch_skipped`).
+    /// `round_torch_updates_per_s`, `torch_version` and `ratio` (else `torch_skipped`); the
+    /// roofline: `gflop_per_update` (matrix products), `fma_peak_gflop_per_s` (one thread),
+    /// `peak_fraction` and `peak_bound_updates_per_s`, with `round_fma_peak_gflop_per_s`.
     pub fn to_json(&self) -> serde_json::Value {
         let mut v = serde_json::json!({
             "updates_per_s": self.rust.updates_per_s,
@@ -408,6 +450,11 @@ impl Comparison {
         if let Some(why) = &self.torch_skipped {
             v["torch_skipped"] = why.clone().into();
         }
+        v["gflop_per_update"] = (self.flops_per_update / 1e9).into();
+        v["fma_peak_gflop_per_s"] = self.fma_peak().map(|p| p / 1e9).into();
+        v["round_fma_peak_gflop_per_s"] = self.round_fma_peaks.iter().map(|p| p / 1e9).collect();
+        v["peak_fraction"] = self.peak_fraction().into();
+        v["peak_bound_updates_per_s"] = self.peak_bound().into();
         v
     }
 }
@@ -443,8 +490,16 @@ pub fn compare(
     };
     let mut ours = Vec::with_capacity(rounds);
     let mut theirs = Vec::with_capacity(rounds);
+    let (mut round_fma_peaks, mut round_peak_fractions) = (Vec::new(), Vec::new());
     for _ in 0..rounds {
-        ours.push(timer.run(per_round)?);
+        let peak = simd::fma_rate(PEAK_SECONDS);
+        let round = timer.run(per_round)?;
+        if let Some(peak) = peak {
+            round_fma_peaks.push(peak);
+            let achieved = round.product_flops as f64 / round.seconds;
+            round_peak_fractions.push(achieved / (peak * timer.threads as f64));
+        }
+        ours.push(round);
         if let Some(session) = torch.as_mut() {
             match session.round() {
                 Ok(t) => theirs.push(t),
@@ -462,7 +517,9 @@ pub fn compare(
         seconds: ours.iter().map(|u| u.seconds).sum(),
         updates_per_s: median(rates(&ours)).unwrap_or(0.0),
         threads: timer.threads,
+        product_flops: ours.iter().map(|u| u.product_flops).sum(),
     };
+    let flops_per_update = rust.product_flops as f64 / rust.updates.max(1) as f64;
     let torch_rates: Vec<f64> = theirs.iter().map(|t| t.updates_per_s).collect();
     let torch = median(torch_rates.clone()).map(|updates_per_s| TorchRate {
         updates_per_s,
@@ -479,5 +536,8 @@ pub fn compare(
         torch,
         torch_skipped,
         rounds,
+        flops_per_update,
+        round_fma_peaks,
+        round_peak_fractions,
     })
 }

@@ -6,7 +6,25 @@
 //! a small kernel here instead, which never allocates (`gemm` allocates packing buffers).
 #![allow(unsafe_code)]
 
+use std::sync::atomic::{AtomicU64, Ordering};
+
 use crate::simd;
+
+/// FLOPs of every matrix product this process has run, two per multiply-add.
+static PRODUCT_FLOPS: AtomicU64 = AtomicU64::new(0);
+
+/// FLOPs (two per multiply-add) of every matrix product this process has run so far: every
+/// [`matmul`] and the LSTM's own products ([`simd::affine_cols_major`]), on every thread. The
+/// difference over a span of work is what that work asked of the FMA units, which with
+/// [`simd::fma_rate`] bounds how fast it can run.
+pub fn product_flops() -> u64 {
+    PRODUCT_FLOPS.load(Ordering::Relaxed)
+}
+
+/// Adds the `m × k × n` product's FLOPs to [`product_flops`].
+pub(crate) fn count_product(m: usize, k: usize, n: usize) {
+    PRODUCT_FLOPS.fetch_add(2 * (m * k * n) as u64, Ordering::Relaxed);
+}
 
 /// How many threads a product may use.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -307,6 +325,7 @@ pub fn matmul(c: MatMut<'_>, a: MatRef<'_>, b: MatRef<'_>, accumulate: bool, par
     if m == 0 || n == 0 {
         return;
     }
+    count_product(m, k, n);
     if m == 1 {
         return row_times(c, a, b, accumulate);
     }

@@ -172,6 +172,7 @@ pub fn affine_cols_major(
         bias.is_none_or(|b| b.len() >= m),
         "affine_cols_major: bias too short"
     );
+    crate::matmul::count_product(m, k, n);
     let wide = wide_registers();
     vectorized(
         #[inline(always)]
@@ -197,6 +198,75 @@ pub fn affine_cols_major(
             }
         },
     );
+}
+
+/// The rate, in FLOP/s (a fused multiply-add counting two), at which this thread runs
+/// independent fused multiply-adds for about `seconds`: the ceiling a matrix product on one core
+/// can approach, measured rather than taken from a data sheet (a shared machine's clock drifts).
+/// Ten independent chains cover the latency of two FMA units, in AVX-512 or AVX2 registers;
+/// `None` where neither is available (the products then run at a fraction of any such peak).
+pub fn fma_rate(seconds: f64) -> Option<f64> {
+    let start = std::time::Instant::now();
+    let (mut flops, mut check) = (0u64, 0.0f32);
+    while flops == 0 || start.elapsed().as_secs_f64() < seconds {
+        let (f, c) = fma_chains(1 << 16)?;
+        flops += f;
+        check += c;
+    }
+    std::hint::black_box(check);
+    Some(flops as f64 / start.elapsed().as_secs_f64())
+}
+
+/// `iters` rounds of ten independent FMA chains of one register each (`x ← 0.999 x + 0.001`,
+/// which stays near 1: no subnormals, no overflow); the FLOPs done and a checksum.
+#[cfg(target_arch = "x86_64")]
+fn fma_chains(iters: usize) -> Option<(u64, f32)> {
+    use pulp::x86::{V3, V4};
+    use std::hint::black_box;
+    const CHAINS: usize = 10;
+    if let Some(simd) = V4::try_new() {
+        return Some(simd.vectorize(
+            #[inline(always)]
+            || {
+                let (a, b) = (
+                    simd.splat_f32x16(black_box(0.999)),
+                    simd.splat_f32x16(0.001),
+                );
+                let mut acc = [simd.splat_f32x16(0.5); CHAINS];
+                for _ in 0..iters {
+                    for x in &mut acc {
+                        *x = simd.mul_add_f32x16(*x, a, b);
+                    }
+                }
+                let sum = acc
+                    .iter()
+                    .flat_map(|&x| pulp::cast::<_, [f32; 16]>(x))
+                    .sum();
+                ((2 * 16 * CHAINS * iters) as u64, sum)
+            },
+        ));
+    }
+    let simd = V3::try_new()?;
+    Some(simd.vectorize(
+        #[inline(always)]
+        || {
+            let (a, b) = (simd.splat_f32x8(black_box(0.999)), simd.splat_f32x8(0.001));
+            let mut acc = [simd.splat_f32x8(0.5); CHAINS];
+            for _ in 0..iters {
+                for x in &mut acc {
+                    *x = simd.mul_add_f32x8(*x, a, b);
+                }
+            }
+            let sum = acc.iter().flat_map(|&x| pulp::cast::<_, [f32; 8]>(x)).sum();
+            ((2 * 8 * CHAINS * iters) as u64, sum)
+        },
+    ))
+}
+
+/// No FMA registers known off x86-64.
+#[cfg(not(target_arch = "x86_64"))]
+fn fma_chains(_iters: usize) -> Option<(u64, f32)> {
+    None
 }
 
 /// Whether [`vectorized`] runs on 32 registers of 16 lanes (pulp's x86-64-v4, AVX-512).

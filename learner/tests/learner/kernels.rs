@@ -1,5 +1,5 @@
 //! The numeric kernels against plain loops: strided products, the small-k affine kernel, the
-//! fast tanh, and the generator's known answers.
+//! fast tanh, and the generator's known answers; the FLOP count of products and the FMA peak.
 
 use learner::Rng;
 use learner::matmul::{MatMut, MatRef, Par, matmul};
@@ -112,6 +112,47 @@ fn the_batch_minor_affine_kernel_matches_plain_loops() {
                 );
             }
         }
+    }
+}
+
+#[test]
+fn every_product_adds_its_flops_to_the_count() {
+    // Other tests of this binary may run products at the same time (cargo test's threads), so
+    // the count grows by at least, not exactly, these products' FLOPs; nextest runs each test
+    // in a process of its own, where it is exact.
+    let (a, b) = (vec![1.0f32; 7 * 300], vec![1.0f32; 300 * 5]);
+    let mut c = vec![0.0f32; 7 * 5];
+    let before = learner::matmul::product_flops();
+    matmul(
+        MatMut::new(&mut c, 7, 5),
+        MatRef::new(&a, 7, 300),
+        MatRef::new(&b, 300, 5),
+        false,
+        Par::SEQ,
+    );
+    let mut row = vec![0.0f32; 5];
+    let single = MatRef::new(&a[..300], 1, 300);
+    matmul(
+        MatMut::new(&mut row, 1, 5),
+        single,
+        MatRef::new(&b, 300, 5),
+        false,
+        Par::SEQ,
+    );
+    let mut out = vec![0.0f32; 4 * 9];
+    simd::affine_cols_major(&mut out, 9, &a[..4 * 6], &b[..6 * 9], 9, None, 4, 6, 9);
+    let grown = learner::matmul::product_flops() - before;
+    assert!(c.iter().all(|&x| x == 300.0) && row.iter().all(|&x| x == 300.0));
+    assert!(grown >= 2 * (7 * 300 * 5 + 300 * 5 + 4 * 6 * 9), "{grown}");
+}
+
+#[cfg(target_arch = "x86_64")]
+#[test]
+fn the_fma_peak_is_measured_where_avx2_is() {
+    let rate = simd::fma_rate(0.05);
+    if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+        // At least a 1 GHz core with one 8-lane FMA unit: 16 GFLOP/s.
+        assert!(rate.is_some_and(|r| r > 16e9), "{rate:?}");
     }
 }
 
