@@ -15,7 +15,7 @@
 //!   state, α, counters and generator state, so a resumed run continues exactly.
 //! - [`Trainer`]: Algorithm 1's loop over any [`controller::task::Env`]; [`PointMass`], a small
 //!   task it learns in seconds; [`Policy`], allocation-free inference for actors and the bridge.
-//! - [`bench`]: the update rate, and PyTorch's on the identical update in the same run.
+//! - [`mod@bench`]: the update rate, and PyTorch's on the identical update in the same run.
 //!
 //! Everything is `f32`: the networks, the replay and the optimiser state (the environment's
 //! `f64` observations are rounded on the way in).
@@ -40,17 +40,24 @@
 //! # Speed
 //!
 //! One SAC update with the LSTM encoder at the paper's shapes (motion 37, force history 25 × 3,
-//! action 9, LSTM 16/3, actor and critics 256-256, batch 128) is about 0.42 GFLOP. On one core
-//! of the development machine (release build, `lac bench learner`) it runs at 156-162
+//! action 9, LSTM 16/3, actor and critics 256-256, batch 128) runs 0.397 GFLOP of matrix
+//! products (counted by [`matmul::product_flops`]; 0.334 over a 10-step history). On one core
+//! of a Sapphire Rapids Xeon (AVX-512; release build, `lac bench learner`) it ran at 156-162
 //! updates/s, 3.25-3.56× PyTorch 2.15 on the identical update in the same run (47 updates/s;
 //! [`bench::compare`]); over a 10-step history, the learner issue's shape, at 197-268
 //! updates/s over 12 runs on two days, 3.3-4.1× PyTorch in the same run (49-80 updates/s: the
-//! shared machine's speed moves both). The MLPs keep their activations feature-major (see
-//! [`layers::Mlp`]), which spared `gemm` packing every weight matrix on every forward (+5 %).
-//! With a 10-step history about 53 % of an update is `gemm`'s kernel at 140-180 GFLOP/s, 20 %
-//! the LSTM (8 forward and 3 backward passes), 7 % packing, 4 % Adam.
-//! [`LearnerParams::threads`] ≥ 2 the two critics run side by side: no gain at batch 128 on the
-//! shared two-core machine, 1.3× at batch 512.
+//! shared machine's speed moves both). On one core of an AMD EPYC (AVX2 and FMA, no AVX-512,
+//! whose FMA peak [`simd::fma_rate`] measures at 86-92 GFLOP/s), 94-119 updates/s at 25 steps
+//! (3.6-3.9× PyTorch 2.16 in the same runs) and 115-164 at 10 (2.8-4.1×, at least 3.2× in 9 of
+//! 10 runs), the products at 43-58 % of that peak;
+//! 250 updates/s at 10 steps would need 93 % of the peak for the whole update there, so
+//! `lac bench learner` prints the roofline beside the rate. The MLPs keep their activations
+//! feature-major (see [`layers::Mlp`]), which spared `gemm` packing every weight matrix on every
+//! forward (+5 %). With a 10-step history about 53 % of an update is `gemm`'s kernel (at
+//! 140-180 GFLOP/s on the Xeon, 80-88 on the EPYC), 20 % the LSTM (8 forward and 3 backward
+//! passes), 7 % packing, 4 % Adam.
+//! With [`LearnerParams::threads`] ≥ 2 the two critics run side by side: no gain at batch 128
+//! on the shared two-core Xeon, 1.0-1.2× on the EPYC, 1.3× at batch 512.
 //!
 //! # Example
 //!

@@ -14,7 +14,7 @@ pub fn vectorized<R>(f: impl FnOnce() -> R) -> R {
 /// Lanes of the partial sums in [`dot`] and [`sum`]: one AVX-512 register.
 const LANES: usize = 16;
 
-/// Dot product of two equally long slices, with [`LANES`] partial sums.
+/// Dot product of two equally long slices, with `LANES` (16) partial sums.
 #[inline(always)]
 pub fn dot(a: &[f32], b: &[f32]) -> f32 {
     let n = a.len().min(b.len());
@@ -34,7 +34,7 @@ pub fn dot(a: &[f32], b: &[f32]) -> f32 {
     s
 }
 
-/// Sum of a slice, with [`LANES`] partial sums.
+/// Sum of a slice, with `LANES` (16) partial sums.
 pub fn sum(x: &[f32]) -> f32 {
     vectorized(
         #[inline(always)]
