@@ -375,8 +375,6 @@ pub struct Comparison {
     pub torch_skipped: Option<String>,
     /// Each round's updates per second, in the order timed: ours, and PyTorch's right after.
     pub rounds: Vec<(f64, Option<f64>)>,
-    /// FLOPs of the matrix products in one of our updates.
-    pub flops_per_update: f64,
     /// Each round's FMA peak of one thread ([`simd::fma_rate`], FLOP/s), measured right before
     /// the round; empty where the CPU has no FMA registers this crate knows.
     pub round_fma_peaks: Vec<f64>,
@@ -407,6 +405,11 @@ impl Comparison {
         )
     }
 
+    /// FLOPs of the matrix products in one of our updates (their mean over the timed updates).
+    pub fn flops_per_update(&self) -> f64 {
+        self.rust.product_flops as f64 / self.rust.updates.max(1) as f64
+    }
+
     /// The FMA peak of one thread, FLOP/s: the median round's.
     pub fn fma_peak(&self) -> Option<f64> {
         median(self.round_fma_peaks.clone())
@@ -422,9 +425,8 @@ impl Comparison {
     /// Updates per second if every matrix product ran at the threads' FMA peak and nothing
     /// else took time: the ceiling of this update on this machine.
     pub fn peak_bound(&self) -> Option<f64> {
-        let peak = self.fma_peak()?;
-        (self.flops_per_update > 0.0)
-            .then(|| peak * self.rust.threads as f64 / self.flops_per_update)
+        let (peak, flops) = (self.fma_peak()?, self.flops_per_update());
+        (flops > 0.0).then(|| peak * self.rust.threads as f64 / flops)
     }
 
     /// One JSON object: `updates_per_s`, `updates`, `seconds`, `threads`, `rounds` and
@@ -450,7 +452,7 @@ impl Comparison {
         if let Some(why) = &self.torch_skipped {
             v["torch_skipped"] = why.clone().into();
         }
-        v["gflop_per_update"] = (self.flops_per_update / 1e9).into();
+        v["gflop_per_update"] = (self.flops_per_update() / 1e9).into();
         v["fma_peak_gflop_per_s"] = self.fma_peak().map(|p| p / 1e9).into();
         v["round_fma_peak_gflop_per_s"] = self.round_fma_peaks.iter().map(|p| p / 1e9).collect();
         v["peak_fraction"] = self.peak_fraction().into();
@@ -519,7 +521,6 @@ pub fn compare(
         threads: timer.threads,
         product_flops: ours.iter().map(|u| u.product_flops).sum(),
     };
-    let flops_per_update = rust.product_flops as f64 / rust.updates.max(1) as f64;
     let torch_rates: Vec<f64> = theirs.iter().map(|t| t.updates_per_s).collect();
     let torch = median(torch_rates.clone()).map(|updates_per_s| TorchRate {
         updates_per_s,
@@ -536,7 +537,6 @@ pub fn compare(
         torch,
         torch_skipped,
         rounds,
-        flops_per_update,
         round_fma_peaks,
         round_peak_fractions,
     })

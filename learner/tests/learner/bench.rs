@@ -26,7 +26,7 @@ fn a_comparison_times_every_round_and_reports_the_median() {
     assert_eq!(json["rounds"], 3);
     assert_eq!(json["round_updates_per_s"].as_array().unwrap().len(), 3);
     // The roofline: the products' FLOPs of an update, and the peak they are held against.
-    assert!(c.flops_per_update > 0.0 && json["gflop_per_update"].as_f64().unwrap() > 0.0);
+    assert!(c.flops_per_update() > 0.0 && json["gflop_per_update"].as_f64().unwrap() > 0.0);
     if let Some(peak) = c.fma_peak() {
         assert_eq!(c.round_fma_peaks.len(), 3);
         let (fraction, bound) = (c.peak_fraction().unwrap(), c.peak_bound().unwrap());
