@@ -20,6 +20,7 @@ mod replay;
 mod report;
 mod run_record;
 mod select;
+mod stats;
 mod train;
 mod ur_sim;
 

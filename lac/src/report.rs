@@ -41,6 +41,7 @@ use crate::eval::{self, Agent, Episode, Plan, Sink, Summary};
 use crate::plot::{self, Band, BandPoint, Chart, EvalRow, Series, XTicks};
 use crate::run_record;
 use crate::select::{self, SELECTED_FILE, SELECTION_CSV};
+use crate::stats::{self, Side};
 
 /// The paper's five algorithms (section V.A) in its order, and their configs.
 const ALGORITHMS: [(&str, &str); 5] = [
@@ -712,6 +713,167 @@ struct Claim {
     /// Our numbers behind the verdict.
     ours: String,
     verdict: Verdict,
+    /// The 95 % intervals behind a test claim's verdict, empty where it has none (the training
+    /// claims, over three curves, and the claims about every trial or a spread).
+    evidence: Vec<Evidence>,
+    /// What the intervals settle: `None` without any.
+    resolution: Option<Resolution>,
+}
+
+/// One 95 % interval behind a claim, over the evaluation trials of its checkpoints (pooled over
+/// seeds), and the side of a threshold the claim needs it on.
+#[derive(Debug, Clone, Serialize)]
+struct Evidence {
+    /// What is estimated: an ablation LAC is compared with, a material, or LAC itself.
+    label: String,
+    /// The unit of the interval: `N` (LAC's max force minus the ablation's), `pp` (LAC's
+    /// success rate minus the ablation's, in percentage points) or `%` (a success rate).
+    unit: &'static str,
+    interval: stats::Interval,
+    threshold: f64,
+    /// The claim needs the estimate above the threshold (`true`) or below it.
+    needs_above: bool,
+}
+
+impl Evidence {
+    /// Whether the interval settles this comparison for the claim (`Some(true)`), against it
+    /// (`Some(false)`) or not at all.
+    fn settles(&self) -> Option<bool> {
+        match self.interval.side(self.threshold) {
+            Side::Above => Some(self.needs_above),
+            Side::Below => Some(!self.needs_above),
+            Side::Across => None,
+        }
+    }
+
+    /// `w/o LSTM +0.6 N [-1.2, +2.4]`, or for a rate `kl_bl 96.7 % [88.6, 99.1]`.
+    fn render(&self) -> String {
+        let i = self.interval;
+        match self.unit {
+            "%" => format!(
+                "{} {:.1} % [{:.1}, {:.1}]",
+                self.label, i.estimate, i.lo, i.hi
+            ),
+            unit => format!(
+                "{} {:+.1} {unit} [{:+.1}, {:+.1}]",
+                self.label, i.estimate, i.lo, i.hi
+            ),
+        }
+    }
+}
+
+/// What a claim's intervals settle, the claim holding for every comparison it makes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+enum Resolution {
+    /// Every interval lies on the claim's side of its threshold.
+    Holds,
+    /// At least one lies on the other side.
+    DoesNotHold,
+    /// Neither: some interval spans its threshold and none is against the claim.
+    NotResolved,
+}
+
+/// What `evidence` settles, `None` if it is empty.
+fn resolution(evidence: &[Evidence]) -> Option<Resolution> {
+    if evidence.is_empty() {
+        return None;
+    }
+    let settled: Vec<Option<bool>> = evidence.iter().map(Evidence::settles).collect();
+    Some(if settled.contains(&Some(false)) {
+        Resolution::DoesNotHold
+    } else if settled.iter().all(|s| *s == Some(true)) {
+        Resolution::Holds
+    } else {
+        Resolution::NotResolved
+    })
+}
+
+/// The report's cell for a claim's intervals: each, then what they settle, with the counts
+/// when there are several.
+fn evidence_cell(claim: &Claim) -> String {
+    let Some(r) = claim.resolution else {
+        return "-".into();
+    };
+    let items: Vec<String> = claim.evidence.iter().map(Evidence::render).collect();
+    let mut cell = items.join(", ");
+    let _ = write!(
+        cell,
+        "; {}",
+        match r {
+            Resolution::Holds => "resolved: holds",
+            Resolution::DoesNotHold => "resolved: does not hold",
+            Resolution::NotResolved => "not resolved",
+        }
+    );
+    if claim.evidence.len() > 1 {
+        let count = |want| {
+            claim
+                .evidence
+                .iter()
+                .filter(|e| e.settles() == want)
+                .count()
+        };
+        let _ = write!(
+            cell,
+            " ({} of {} for the claim, {} against)",
+            count(Some(true)),
+            claim.evidence.len(),
+            count(Some(false))
+        );
+    }
+    cell
+}
+
+/// The two ablations of a family, in its order after LAC, as the intervals name them.
+const ABLATION_LABELS: [&str; 2] = ["w/ fixed Imp", "w/o LSTM"];
+
+/// LAC's max force minus an ablation's: the claim needs it below zero.
+fn force_evidence(label: &str, lac: &Summary, other: &Summary) -> Option<Evidence> {
+    let sample = |s: &Summary| stats::Sample {
+        mean: s.max_force_mean,
+        population_std: s.max_force_std,
+        n: s.trials,
+    };
+    Some(Evidence {
+        label: label.to_owned(),
+        unit: "N",
+        interval: stats::mean_difference(sample(lac), sample(other))?,
+        threshold: 0.0,
+        needs_above: false,
+    })
+}
+
+/// LAC's success rate minus an ablation's, in percentage points: the claim needs it above zero.
+fn success_evidence(label: &str, lac: &Summary, other: &Summary) -> Option<Evidence> {
+    let d = stats::rate_difference(lac.successes, lac.trials, other.successes, other.trials)?;
+    Some(Evidence {
+        label: label.to_owned(),
+        unit: "pp",
+        interval: percent(d),
+        threshold: 0.0,
+        needs_above: true,
+    })
+}
+
+/// A success rate in percent: the claim needs it at `at_least` (a fraction) or above.
+fn rate_evidence(label: &str, s: &Summary, at_least: f64) -> Option<Evidence> {
+    Some(Evidence {
+        label: label.to_owned(),
+        unit: "%",
+        interval: percent(stats::wilson(s.successes, s.trials)?),
+        threshold: 100.0 * at_least,
+        needs_above: true,
+    })
+}
+
+/// An interval of a fraction in percent (or percentage points).
+fn percent(i: stats::Interval) -> stats::Interval {
+    stats::Interval {
+        estimate: 100.0 * i.estimate,
+        lo: 100.0 * i.lo,
+        hi: 100.0 * i.hi,
+    }
 }
 
 /// Which checkpoint of each run the tests evaluated: the last one, or the one validation
@@ -819,6 +981,8 @@ fn claims(results: &[AlgorithmResult], cfg: &Config) -> Vec<Claim> {
             claim: claim.to_owned(),
             ours,
             verdict: v,
+            evidence: Vec::new(),
+            resolution: None,
         });
     };
 
@@ -962,13 +1126,15 @@ fn test_claims(results: &[AlgorithmResult], cfg: &Config, family: &Family, out: 
             .collect();
         (!missing.is_empty()).then(|| format!("no checkpoint of {}", missing.join(", ")))
     };
-    let mut push = |section, claim: &str, ours: String, v: Verdict| {
+    let mut push = |section, claim: &str, ours: String, v: Verdict, evidence: Vec<Evidence>| {
         out.push(Claim {
             section,
             recipe: family.recipe,
             claim: claim.to_owned(),
             ours,
             verdict: v,
+            resolution: resolution(&evidence),
+            evidence,
         });
     };
 
@@ -988,6 +1154,7 @@ fn test_claims(results: &[AlgorithmResult], cfg: &Config, family: &Family, out: 
         "LAC inserts the peg in every nominal test (20/20).",
         ours,
         v,
+        Vec::new(),
     );
 
     // Hole error (V.B, first scenario).
@@ -996,14 +1163,16 @@ fn test_claims(results: &[AlgorithmResult], cfg: &Config, family: &Family, out: 
         .iter()
         .map(|n| (*n, by(n).and_then(|a| a.scenario("hole-error"))))
         .collect();
-    let (ours, v) = match lac.and_then(|a| a.scenario("hole-error")) {
+    let (ours, v, evidence) = match lac.and_then(|a| a.scenario("hole-error")) {
         Some(s) => (
             format!("{}/{}", s.successes, s.trials),
             verdict(rate(s) >= 0.9),
+            rate_evidence("LAC", s, 0.9).into_iter().collect(),
         ),
         None => (
             String::new(),
             Verdict::Untested(format!("no checkpoint of {lac_name}")),
+            Vec::new(),
         ),
     };
     push(
@@ -1011,6 +1180,7 @@ fn test_claims(results: &[AlgorithmResult], cfg: &Config, family: &Family, out: 
         "LAC succeeds in at least 18 of 20 trials with a 1-5 mm hole-centre error.",
         ours,
         v,
+        evidence,
     );
     let hole_ours = hole
         .iter()
@@ -1024,16 +1194,32 @@ fn test_claims(results: &[AlgorithmResult], cfg: &Config, family: &Family, out: 
         })
         .collect::<Vec<_>>()
         .join(", ");
-    let (v_most, v_force) = match eval_missing(&family.names) {
-        Some(m) => (Verdict::Untested(m.clone()), Verdict::Untested(m)),
+    let ((v_most, e_most), (v_force, e_force)) = match eval_missing(&family.names) {
+        Some(m) => (
+            (Verdict::Untested(m.clone()), Vec::new()),
+            (Verdict::Untested(m), Vec::new()),
+        ),
         None => {
             let s: Vec<&Summary> = hole.iter().map(|h| h.1.expect("evaluated")).collect();
+            let each = |f: fn(&str, &Summary, &Summary) -> Option<Evidence>| -> Vec<Evidence> {
+                ABLATION_LABELS
+                    .iter()
+                    .zip(&s[1..])
+                    .filter_map(|(label, x)| f(label, s[0], x))
+                    .collect()
+            };
             (
-                verdict(s[1..].iter().all(|x| rate(s[0]) > rate(x))),
-                verdict(
-                    s[1..]
-                        .iter()
-                        .all(|x| s[0].max_force_mean < x.max_force_mean),
+                (
+                    verdict(s[1..].iter().all(|x| rate(s[0]) > rate(x))),
+                    each(success_evidence),
+                ),
+                (
+                    verdict(
+                        s[1..]
+                            .iter()
+                            .all(|x| s[0].max_force_mean < x.max_force_mean),
+                    ),
+                    each(force_evidence),
                 ),
             )
         }
@@ -1043,12 +1229,14 @@ fn test_claims(results: &[AlgorithmResult], cfg: &Config, family: &Family, out: 
         "LAC succeeds most often (paper: 18, w/o LSTM 14, w/ fixed Imp 13 of 20).",
         hole_ours.clone(),
         v_most,
+        e_most,
     );
     push(
         "V.B, hole error",
         "LAC's maximum contact force is lower than the ablations'.",
         hole_ours,
         v_force,
+        e_force,
     );
 
     // Materials (V.B, second scenario, Tables II and III).
@@ -1064,7 +1252,7 @@ fn test_claims(results: &[AlgorithmResult], cfg: &Config, family: &Family, out: 
             .map(|m| a.scenario(m))
             .collect::<Option<Vec<_>>>()
     });
-    let (ours, v_done, v_steps) = match &lac_materials {
+    let (ours, v_done, v_steps, e_done) = match &lac_materials {
         Some(s) => {
             let done = s.iter().all(|x| rate(x) >= 0.9);
             let steps: Vec<f64> = s.iter().filter_map(|x| x.steps_mean).collect();
@@ -1095,11 +1283,15 @@ fn test_claims(results: &[AlgorithmResult], cfg: &Config, family: &Family, out: 
                 ),
                 verdict(done),
                 verdict(spread.is_some_and(|x| x <= 0.10)),
+                s.iter()
+                    .zip(&materials)
+                    .filter_map(|(x, m)| rate_evidence(m.trim_start_matches("material:"), x, 0.9))
+                    .collect(),
             )
         }
         None => {
             let m = Verdict::Untested(format!("no checkpoint of {lac_name}"));
-            (String::new(), m.clone(), m)
+            (String::new(), m.clone(), m, Vec::new())
         }
     };
     push(
@@ -1107,29 +1299,38 @@ fn test_claims(results: &[AlgorithmResult], cfg: &Config, family: &Family, out: 
         "LAC completes the assembly in all four material environments (here: at least 90 % of trials in each).",
         ours.clone(),
         v_done,
+        e_done,
     );
     push(
         "V.B, Table III",
         "LAC's assembly steps stay stable across the materials (here: within 10 % of their mean).",
         ours,
         v_steps,
+        Vec::new(),
     );
-    let (ours, v) = match eval_missing(&family.names) {
-        Some(m) => (String::new(), Verdict::Untested(m)),
+    let (ours, v, evidence) = match eval_missing(&family.names) {
+        Some(m) => (String::new(), Verdict::Untested(m), Vec::new()),
         None => {
             let mut lowest = true;
             let mut parts = Vec::new();
+            let mut evidence = Vec::new();
             for m in &materials {
-                let f: Vec<f64> = family
+                let s: Vec<Option<&Summary>> = family
                     .names
                     .iter()
-                    .map(|n| {
-                        by(n)
-                            .and_then(|a| a.scenario(m))
-                            .map_or(f64::NAN, |s| s.max_force_mean)
-                    })
+                    .map(|n| by(n).and_then(|a| a.scenario(m)))
+                    .collect();
+                let f: Vec<f64> = s
+                    .iter()
+                    .map(|x| x.map_or(f64::NAN, |x| x.max_force_mean))
                     .collect();
                 lowest &= f[1..].iter().all(|x| f[0] < *x);
+                if let Some(lac) = s[0] {
+                    let short = m.trim_start_matches("material:");
+                    evidence.extend(ABLATION_LABELS.iter().zip(&s[1..]).filter_map(
+                        |(label, x)| force_evidence(&format!("{short} {label}"), lac, (*x)?),
+                    ));
+                }
                 parts.push(format!(
                     "{}: {}",
                     m.trim_start_matches("material:"),
@@ -1145,6 +1346,7 @@ fn test_claims(results: &[AlgorithmResult], cfg: &Config, family: &Family, out: 
                     parts.join("; ")
                 ),
                 verdict(lowest),
+                evidence,
             )
         }
     };
@@ -1153,6 +1355,7 @@ fn test_claims(results: &[AlgorithmResult], cfg: &Config, family: &Family, out: 
         "LAC has the lowest maximum contact force in every material environment.",
         ours,
         v,
+        evidence,
     );
     let stiff: Vec<&String> = materials.iter().filter(|m| m.contains(":kl_")).collect();
     let (ours, v) = match (by(fixed_name).filter(|a| a.evaluated()), stiff.is_empty()) {
@@ -1192,6 +1395,7 @@ fn test_claims(results: &[AlgorithmResult], cfg: &Config, family: &Family, out: 
         "LAC w/ fixed Imp exceeds the force limit and cannot complete the assembly in the large-stiffness environments.",
         ours,
         v,
+        Vec::new(),
     );
 }
 
@@ -1328,8 +1532,23 @@ fn markdown(c: &Page<'_>) -> String {
     }
 
     let _ = writeln!(m, "\n## What holds and what does not\n");
-    let _ = writeln!(m, "| | the paper says | ours | holds here? |");
-    let _ = writeln!(m, "| --- | --- | --- | --- |");
+    let _ = writeln!(
+        m,
+        "Each test claim that compares rates or mean forces has its 95 % confidence intervals \
+         beside it, over the evaluation trials of the checkpoints (pooled over seeds): LAC's \
+         success rate (Wilson's score interval), LAC's rate minus an ablation's in percentage \
+         points (Newcombe's hybrid score interval) and LAC's mean max force minus an \
+         ablation's (Welch's t interval). They say whether these trained policies differ, not \
+         whether a new training seed would: seed-to-seed variation is not in them. \
+         \"resolved: holds\" means every interval lies on the claim's side, \"resolved: does \
+         not hold\" that one lies on the other; each interval is at 95 %, not corrected for \
+         their number.\n"
+    );
+    let _ = writeln!(
+        m,
+        "| | the paper says | ours | holds here? | 95 % intervals (trials pooled over seeds) |"
+    );
+    let _ = writeln!(m, "| --- | --- | --- | --- | --- |");
     for claim in c.claims {
         let v = match &claim.verdict {
             Verdict::Holds => "yes".to_owned(),
@@ -1342,13 +1561,14 @@ fn markdown(c: &Page<'_>) -> String {
         };
         let _ = writeln!(
             m,
-            "| {section} | {} | {} | {v} |",
+            "| {section} | {} | {} | {v} | {} |",
             claim.claim,
             if claim.ours.is_empty() {
                 "-"
             } else {
                 &claim.ours
-            }
+            },
+            evidence_cell(claim)
         );
     }
 
@@ -1705,6 +1925,21 @@ mod tests {
             find(&claims, "LAC's reward is more stable").verdict,
             Verdict::Holds
         );
+        // The intervals: 18 of 20 cannot show a rate of at least 90 %, and 20 of 20 in each
+        // material cannot either; forces 5-50 N apart at a 1 N spread over 20 trials are
+        // resolved, 4 materials times 2 ablations; the spread and the curves have none.
+        let resolved = |start| find(&claims, start).resolution;
+        assert_eq!(
+            resolved("LAC succeeds in at least 18"),
+            Some(Resolution::NotResolved)
+        );
+        assert_eq!(resolved("LAC completes"), Some(Resolution::NotResolved));
+        assert_eq!(find(&claims, "LAC completes").evidence.len(), 4);
+        assert_eq!(resolved("LAC's maximum contact"), Some(Resolution::Holds));
+        assert_eq!(resolved("LAC has the lowest"), Some(Resolution::Holds));
+        assert_eq!(find(&claims, "LAC has the lowest").evidence.len(), 8);
+        assert_eq!(resolved("LAC's assembly steps"), None);
+        assert_eq!(resolved("LAC's reward is more stable"), None);
         assert_eq!(find(&claims, "The two ablations").verdict, Verdict::Holds);
         // Three of five trained: the largest-reward claim holds so far but is not settled.
         let largest = find(&claims, "LAC converges");
@@ -1747,6 +1982,88 @@ mod tests {
         {
             assert!(matches!(c.verdict, Verdict::Untested(_)), "{c:?}");
         }
+    }
+
+    #[test]
+    fn intervals_settle_a_claim_only_when_they_clear_its_threshold() {
+        let force = |mean: f64, std: f64| Summary {
+            trials: 60,
+            max_force_std: std,
+            ..summary(50, mean, 40.0)
+        };
+        // The corners family's hole-error forces: 17.6 ± 4.4 N against 17.0 ± 5.4 N over 60
+        // trials each is a difference of +0.6 N that the trials cannot place on either side.
+        let tie = force_evidence("w/o LSTM", &force(17.6, 4.4), &force(17.0, 5.4)).expect("n");
+        assert_eq!(tie.settles(), None);
+        assert!(
+            tie.render().starts_with("w/o LSTM +0.6 N [-"),
+            "{}",
+            tie.render()
+        );
+        let below = force_evidence("w/ fixed Imp", &force(10.0, 2.0), &force(20.0, 2.0));
+        let above = force_evidence("w/ fixed Imp", &force(30.0, 2.0), &force(20.0, 2.0));
+        let (below, above) = (below.expect("n"), above.expect("n"));
+        assert_eq!(
+            (below.settles(), above.settles()),
+            (Some(true), Some(false))
+        );
+        assert_eq!(
+            resolution(std::slice::from_ref(&below)),
+            Some(Resolution::Holds)
+        );
+        assert_eq!(
+            resolution(&[below.clone(), tie.clone()]),
+            Some(Resolution::NotResolved)
+        );
+        assert_eq!(
+            resolution(&[tie.clone(), above]),
+            Some(Resolution::DoesNotHold)
+        );
+        assert_eq!(resolution(&[]), None);
+        let claim = Claim {
+            section: "V.B, hole error",
+            recipe: None,
+            claim: "LAC's maximum contact force is lower than the ablations'.".into(),
+            ours: String::new(),
+            verdict: Verdict::DoesNotHold,
+            resolution: resolution(&[below.clone(), tie.clone()]),
+            evidence: vec![below, tie],
+        };
+        let cell = evidence_cell(&claim);
+        assert!(
+            cell.starts_with("w/ fixed Imp -10.0 N [-10.7, -9.3], w/o LSTM"),
+            "{cell}"
+        );
+        assert!(
+            cell.ends_with("; not resolved (1 of 2 for the claim, 0 against)"),
+            "{cell}"
+        );
+        // A rate: 60 of 60 clears 90 %, 53 of 60 does not, 40 of 60 falls below it.
+        let rate = |k| {
+            let of_60 = Summary {
+                trials: 60,
+                successes: k,
+                ..summary(0, 10.0, 40.0)
+            };
+            rate_evidence("LAC", &of_60, 0.9).expect("trials")
+        };
+        assert_eq!(rate(60).settles(), Some(true));
+        assert_eq!(rate(53).settles(), None);
+        assert_eq!(rate(40).settles(), Some(false));
+        assert_eq!(rate(53).render(), "LAC 88.3 % [77.8, 94.2]");
+        // A difference of rates in percentage points: 18 against 13 of 20 is not resolved.
+        let d = success_evidence(
+            "w/ fixed Imp",
+            &summary(18, 1.0, 1.0),
+            &summary(13, 1.0, 1.0),
+        );
+        let d = d.expect("trials");
+        assert_eq!(d.settles(), None);
+        assert!(
+            d.render().starts_with("w/ fixed Imp +25.0 pp ["),
+            "{}",
+            d.render()
+        );
     }
 
     #[test]
