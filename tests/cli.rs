@@ -377,6 +377,32 @@ fn report_evaluates_the_runs_it_finds_and_says_what_is_missing() {
         md.contains("not tested: no checkpoint of LAC w/ fixed Imp"),
         "{md}"
     );
+    // LAC's hole-error rate has its Wilson interval, in the table and in the JSON; a claim
+    // about the ablations, untested, has none.
+    assert!(
+        md.contains("| holds here? | 95 % intervals (trials pooled over seeds) |"),
+        "{md}"
+    );
+    let claims = report["claims"].as_array().expect("claims");
+    let claim = |start: &str| {
+        claims
+            .iter()
+            .find(|c| c["claim"].as_str().is_some_and(|t| t.starts_with(start)))
+            .unwrap_or_else(|| panic!("no claim {start:?}"))
+    };
+    let rate = claim("LAC succeeds in at least 18");
+    assert_eq!(rate["evidence"][0]["unit"], "%", "{rate}");
+    let i = &rate["evidence"][0]["interval"];
+    let (lo, hi) = (i["lo"].as_f64().expect("lo"), i["hi"].as_f64().expect("hi"));
+    assert!(0.0 <= lo && lo < hi && hi <= 100.0, "{rate}");
+    assert!(rate["resolution"].is_string(), "{rate}");
+    let force = claim("LAC's maximum contact force");
+    assert_eq!(
+        force["evidence"].as_array().map(Vec::len),
+        Some(0),
+        "{force}"
+    );
+    assert!(force["resolution"].is_null(), "{force}");
     // The project's recipe has its own LAC and ablations; none of them is evaluated here.
     assert!(
         md.contains(

@@ -1988,8 +1988,9 @@ mod tests {
     fn intervals_settle_a_claim_only_when_they_clear_its_threshold() {
         let force = |mean: f64, std: f64| Summary {
             trials: 60,
+            successes: 50,
             max_force_std: std,
-            ..summary(50, mean, 40.0)
+            ..summary(20, mean, 40.0)
         };
         // The corners family's hole-error forces: 17.6 ± 4.4 N against 17.0 ± 5.4 N over 60
         // trials each is a difference of +0.6 N that the trials cannot place on either side.
