@@ -31,8 +31,11 @@
 //!   `F_max`) and presses on it with no more than the outer stiffness times that lead.
 //! - A committed peg that stops descending in that zone has met the face, not the bore: the
 //!   target then walks an Archimedean spiral around the nominal axis at the peg's own height
-//!   less `press`, as industrial insertions search, until the tip drops again; then the goal,
-//!   and the spiral from where it left off should the peg stall again.
+//!   less `press`, as industrial insertions search, until the tip drops again; then the goal
+//!   moved across to where the peg dropped (the hole is where the search found it, not where
+//!   it should have been: the nominal goal would hold a peg in the bore against its wall with
+//!   the outer stiffness times the hole's error), and the spiral from where it left off should
+//!   the peg stall again.
 //! - On a step that walks the spiral, the policy's position change acts along the axis only if
 //!   [`SearchParams::residual`] says so ([`Insertion::residual_axes`]): its impedance acts as
 //!   ever, but the spiral alone moves the peg across the face.
@@ -65,7 +68,7 @@ use crate::grasp::GraspDecomposition;
 use crate::se3::Wrench;
 use crate::task::Outcome;
 use crate::ur::Joints;
-use nalgebra::{Isometry3, Vector3};
+use nalgebra::{Isometry3, Vector2, Vector3};
 
 /// Entries of the motion state (see the module docs for the layout).
 pub const MOTION_DIM: usize = 38;
@@ -177,6 +180,11 @@ struct Search {
     theta: f64,
     /// High-level steps spent searching.
     steps: usize,
+    /// The last step walked the spiral, and the tip has not dropped since.
+    walking: bool,
+    /// Where the search found the hole: the peg's offset across the goal's axis when its tip
+    /// last dropped off the spiral, m; zero until then.
+    found: Vector2<f64>,
 }
 
 /// One episode's staging: the goal the agent knows, the approach over the nominal mouth, and
@@ -209,6 +217,8 @@ impl Insertion {
                 since: 0,
                 theta: 0.0,
                 steps: 0,
+                walking: false,
+                found: Vector2::zeros(),
             },
             spiralling: false,
         }
@@ -261,9 +271,10 @@ impl Insertion {
         target
     }
 
-    /// The target of a step that heads for the goal with the search on: the goal itself above
-    /// the contact zone and in the bore; within the zone, the goal's axis a lead below the peg,
-    /// or the spiral's next point once a committed peg has stalled.
+    /// The target of a step that heads for the goal with the search on, the goal moved across
+    /// to where the search found the hole once it has: that goal itself above the contact zone
+    /// and in the bore; within the zone, its axis a lead below the peg, or the spiral's next
+    /// point once a committed peg has stalled.
     fn near_mouth(
         &mut self,
         s: &SearchParams,
@@ -276,15 +287,23 @@ impl Insertion {
             if tip_z < st.mark - STALL_DROP {
                 st.mark = tip_z;
                 st.since = 0;
+                if st.walking {
+                    st.found = (object.translation.vector - self.goal.translation.vector).xy();
+                    st.walking = false;
+                }
             } else {
                 st.since += 1;
             }
         }
+        // The goal, moved across to where the search found the hole.
+        let mut found = self.goal;
+        found.translation.x += st.found.x;
+        found.translation.y += st.found.y;
         if tip_z > mouth_z + CONTACT_ZONE || tip_z < mouth_z - STALL_BAND {
-            return self.goal;
+            return found;
         }
-        let mut target = self.goal;
         if !self.descending || st.since < s.stall_steps {
+            let mut target = found;
             target.translation.z = target
                 .translation
                 .z
@@ -292,7 +311,10 @@ impl Insertion {
             return target;
         }
         st.steps += 1;
+        st.walking = true;
         self.spiralling = true;
+        // The spiral is around the nominal axis, from where it left off.
+        let mut target = self.goal;
         let b = s.pitch / std::f64::consts::TAU;
         st.theta += s.step / (b * st.theta).hypot(b);
         if b * st.theta > s.radius {
@@ -622,6 +644,44 @@ mod tests {
             t
         });
         assert_eq!(stage.search_steps(), 200);
+    }
+
+    #[test]
+    fn the_goal_moves_across_to_where_the_spiral_found_the_hole() {
+        let (p, s) = searching();
+        let (mut stage, goal) = over_the_hole(&p);
+        let across = |t: &Isometry3<f64>| (t.translation.vector - goal.translation.vector).xy();
+        let face = Isometry3::translation(0.5, 0.0, 0.1 + 0.05);
+        for _ in 0..s.stall_steps + 30 {
+            stage.target(&p, &face);
+        }
+        let walked = stage.search_steps();
+        assert!(walked > 0);
+        // The peg, carried 3 mm across by the spiral, drops 2 mm into a hole that is there: the
+        // lead below it, on the axis where it dropped.
+        let dropped = Isometry3::translation(0.502, -0.00224, 0.1 + 0.05 - 0.002);
+        let found = Vector2::new(0.002, -0.00224);
+        let t = stage.target(&p, &dropped);
+        assert!((across(&t) - found).norm() < 1e-12, "{:?}", across(&t));
+        assert!((t.translation.z - (dropped.translation.z - s.approach_lead)).abs() < 1e-12);
+        // It stalls there again (a hole's chamfer, say): the spiral goes on around the nominal
+        // axis from where it left off, and the next drop moves the goal again.
+        for _ in 0..s.stall_steps + 5 {
+            stage.target(&p, &dropped);
+        }
+        assert!(stage.search_steps() > walked);
+        let again = Isometry3::translation(0.499, 0.001, 0.1 + 0.05 - 0.0045);
+        let found = Vector2::new(-0.001, 0.001);
+        assert!((across(&stage.target(&p, &again)) - found).norm() < 1e-12);
+        // Deep in the bore, wherever the peg leans within its clearance: that goal, not the
+        // nominal one, which would press the peg on the bore's wall.
+        let deep = Isometry3::translation(0.4995, 0.0012, 0.1 + 0.05 - 0.02);
+        let t = stage.target(&p, &deep);
+        assert!((across(&t) - found).norm() < 1e-12);
+        assert_eq!(t.translation.z, goal.translation.z);
+        // A search that never walked the spiral keeps the nominal goal.
+        let (mut straight, goal) = over_the_hole(&p);
+        assert_eq!(straight.target(&p, &deep), goal);
     }
 
     #[test]
