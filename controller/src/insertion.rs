@@ -32,10 +32,11 @@
 //! - A committed peg that stops descending in that zone has met the face, not the bore: the
 //!   target then walks an Archimedean spiral around the nominal axis at the peg's own height
 //!   less `press`, as industrial insertions search, until the tip drops again; then the goal
-//!   moved across to where the peg dropped (the hole is where the search found it, not where
-//!   it should have been: the nominal goal would hold a peg in the bore against its wall with
-//!   the outer stiffness times the hole's error), and the spiral from where it left off should
-//!   the peg stall again.
+//!   moved across to the peg, following it until the tip is [`STALL_BAND`] deep and kept
+//!   there (the hole is where the search found it, not where it should have been: the nominal
+//!   goal would hold a peg in the bore against its wall with the outer stiffness times the
+//!   hole's error, and a point latched as the tip slips off a rim can jam it on a stiff
+//!   mount), and the spiral from where it left off should the peg stall again.
 //! - On a step that walks the spiral, the policy's position change acts along the axis only if
 //!   [`SearchParams::residual`] says so ([`Insertion::residual_axes`]): its impedance acts as
 //!   ever, but the spiral alone moves the peg across the face.
@@ -182,8 +183,11 @@ struct Search {
     steps: usize,
     /// The last step walked the spiral, and the tip has not dropped since.
     walking: bool,
-    /// Where the search found the hole: the peg's offset across the goal's axis when its tip
-    /// last dropped off the spiral, m; zero until then.
+    /// The tip has dropped off the spiral and is not yet in the bore.
+    entering: bool,
+    /// Where the search found the hole: the peg's offset across the goal's axis, followed from
+    /// when its tip drops off the spiral until it is in the bore, then kept, m; zero until the
+    /// spiral has been walked.
     found: Vector2<f64>,
 }
 
@@ -218,6 +222,7 @@ impl Insertion {
                 theta: 0.0,
                 steps: 0,
                 walking: false,
+                entering: false,
                 found: Vector2::zeros(),
             },
             spiralling: false,
@@ -288,12 +293,16 @@ impl Insertion {
                 st.mark = tip_z;
                 st.since = 0;
                 if st.walking {
-                    st.found = (object.translation.vector - self.goal.translation.vector).xy();
                     st.walking = false;
+                    st.entering = true;
                 }
             } else {
                 st.since += 1;
             }
+        }
+        if st.entering {
+            st.found = (object.translation.vector - self.goal.translation.vector).xy();
+            st.entering = tip_z >= mouth_z - STALL_BAND;
         }
         // The goal, moved across to where the search found the hole.
         let mut found = self.goal;
@@ -312,6 +321,7 @@ impl Insertion {
         }
         st.steps += 1;
         st.walking = true;
+        st.entering = false;
         self.spiralling = true;
         // The spiral is around the nominal axis, from where it left off.
         let mut target = self.goal;
@@ -673,12 +683,17 @@ mod tests {
         let again = Isometry3::translation(0.499, 0.001, 0.1 + 0.05 - 0.0045);
         let found = Vector2::new(-0.001, 0.001);
         assert!((across(&stage.target(&p, &again)) - found).norm() < 1e-12);
-        // Deep in the bore, wherever the peg leans within its clearance: that goal, not the
-        // nominal one, which would press the peg on the bore's wall.
+        // Until the tip is in the bore the goal follows the peg across (a tip slipping off a
+        // rim is not yet where the hole is); in the bore the hole is where the peg is, and the
+        // goal stays there wherever the peg leans within its clearance: not the nominal goal,
+        // which would press the peg on the bore's wall.
         let deep = Isometry3::translation(0.4995, 0.0012, 0.1 + 0.05 - 0.02);
         let t = stage.target(&p, &deep);
-        assert!((across(&t) - found).norm() < 1e-12);
+        let in_bore = Vector2::new(-0.0005, 0.0012);
+        assert!((across(&t) - in_bore).norm() < 1e-12);
         assert_eq!(t.translation.z, goal.translation.z);
+        let deeper = Isometry3::translation(0.5004, 0.0003, 0.1 + 0.05 - 0.03);
+        assert!((across(&stage.target(&p, &deeper)) - in_bore).norm() < 1e-12);
         // A search that never walked the spiral keeps the nominal goal.
         let (mut straight, goal) = over_the_hole(&p);
         assert_eq!(straight.target(&p, &deep), goal);
