@@ -715,9 +715,23 @@ struct Claim {
     verdict: Verdict,
     /// The 95 % intervals behind a test claim's verdict, empty where it has none (the training
     /// claims, over three curves, and the claims about every trial or a spread).
-    evidence: Vec<Evidence>,
-    /// What the intervals settle: `None` without any.
-    resolution: Option<Resolution>,
+    #[serde(flatten)]
+    evidence: Intervals,
+}
+
+/// A claim's intervals, serialised as `evidence` (each one) beside `resolution` (what they
+/// settle, derived from them when written, so never stored apart from them).
+#[derive(Debug, Clone, Default)]
+struct Intervals(Vec<Evidence>);
+
+impl Serialize for Intervals {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        use serde::ser::SerializeMap as _;
+        let mut m = s.serialize_map(Some(2))?;
+        m.serialize_entry("evidence", &self.0)?;
+        m.serialize_entry("resolution", &resolution(&self.0))?;
+        m.end()
+    }
 }
 
 /// One 95 % interval behind a claim, over the evaluation trials of its checkpoints (pooled over
@@ -792,10 +806,11 @@ fn resolution(evidence: &[Evidence]) -> Option<Resolution> {
 /// The report's cell for a claim's intervals: each, then what they settle, with the counts
 /// when there are several.
 fn evidence_cell(claim: &Claim) -> String {
-    let Some(r) = claim.resolution else {
+    let evidence = &claim.evidence.0;
+    let Some(r) = resolution(evidence) else {
         return "-".into();
     };
-    let items: Vec<String> = claim.evidence.iter().map(Evidence::render).collect();
+    let items: Vec<String> = evidence.iter().map(Evidence::render).collect();
     let mut cell = items.join(", ");
     let _ = write!(
         cell,
@@ -806,19 +821,13 @@ fn evidence_cell(claim: &Claim) -> String {
             Resolution::NotResolved => "not resolved",
         }
     );
-    if claim.evidence.len() > 1 {
-        let count = |want| {
-            claim
-                .evidence
-                .iter()
-                .filter(|e| e.settles() == want)
-                .count()
-        };
+    if evidence.len() > 1 {
+        let count = |want| evidence.iter().filter(|e| e.settles() == want).count();
         let _ = write!(
             cell,
             " ({} of {} for the claim, {} against)",
             count(Some(true)),
-            claim.evidence.len(),
+            evidence.len(),
             count(Some(false))
         );
     }
@@ -981,8 +990,7 @@ fn claims(results: &[AlgorithmResult], cfg: &Config) -> Vec<Claim> {
             claim: claim.to_owned(),
             ours,
             verdict: v,
-            evidence: Vec::new(),
-            resolution: None,
+            evidence: Intervals::default(),
         });
     };
 
@@ -1133,8 +1141,7 @@ fn test_claims(results: &[AlgorithmResult], cfg: &Config, family: &Family, out: 
             claim: claim.to_owned(),
             ours,
             verdict: v,
-            resolution: resolution(&evidence),
-            evidence,
+            evidence: Intervals(evidence),
         });
     };
 
@@ -1928,16 +1935,16 @@ mod tests {
         // The intervals: 18 of 20 cannot show a rate of at least 90 %, and 20 of 20 in each
         // material cannot either; forces 5-50 N apart at a 1 N spread over 20 trials are
         // resolved, 4 materials times 2 ablations; the spread and the curves have none.
-        let resolved = |start| find(&claims, start).resolution;
+        let resolved = |start| resolution(&find(&claims, start).evidence.0);
         assert_eq!(
             resolved("LAC succeeds in at least 18"),
             Some(Resolution::NotResolved)
         );
         assert_eq!(resolved("LAC completes"), Some(Resolution::NotResolved));
-        assert_eq!(find(&claims, "LAC completes").evidence.len(), 4);
+        assert_eq!(find(&claims, "LAC completes").evidence.0.len(), 4);
         assert_eq!(resolved("LAC's maximum contact"), Some(Resolution::Holds));
         assert_eq!(resolved("LAC has the lowest"), Some(Resolution::Holds));
-        assert_eq!(find(&claims, "LAC has the lowest").evidence.len(), 8);
+        assert_eq!(find(&claims, "LAC has the lowest").evidence.0.len(), 8);
         assert_eq!(resolved("LAC's assembly steps"), None);
         assert_eq!(resolved("LAC's reward is more stable"), None);
         assert_eq!(find(&claims, "The two ablations").verdict, Verdict::Holds);
@@ -2027,8 +2034,7 @@ mod tests {
             claim: "LAC's maximum contact force is lower than the ablations'.".into(),
             ours: String::new(),
             verdict: Verdict::DoesNotHold,
-            resolution: resolution(&[below.clone(), tie.clone()]),
-            evidence: vec![below, tie],
+            evidence: Intervals(vec![below, tie]),
         };
         let cell = evidence_cell(&claim);
         assert!(
