@@ -1,5 +1,5 @@
-//! `lac eval --record` and `lac replay` through the real `lac` binary: recordings of short
-//! scripted episodes read back with the `mcap` crate (every message checked against its schema
+//! `lac eval --record`, `lac train --record` and `lac replay` through the real `lac` binary:
+//! recordings of short scripted and training episodes read back with the `mcap` crate (every message checked against its schema
 //! here, not only by `lac-record`), counts against the episode's steps, `lac replay` confirming
 //! the recorded outcome from the recorded config, and catching a tampered action or seed, a
 //! corrupted file and a truncated one.
@@ -214,7 +214,9 @@ fn pose(v: &Value, translation: &str, rotation: &str) -> Isometry3<f64> {
 
 /// Checks one recorded episode: counts, metadata, the frame tree against the arms' poses.
 /// Returns the steps.
-fn check_episode(path: &Path, seed: u64, scenario: &str, episode_steps: u64) -> u64 {
+/// Checks the recording at `path` of an episode of `episode_steps` at most, seeded `seed`, in
+/// `scenario`, run by `policy` (the `lac.episode` metadata's name); its steps.
+fn check_episode(path: &Path, seed: u64, scenario: &str, policy: &str, episode_steps: u64) -> u64 {
     let bytes = std::fs::read(path).expect("recording");
     let read = read_and_validate(&bytes);
     let steps = read.counts["/lac/reward"];
@@ -250,7 +252,7 @@ fn check_episode(path: &Path, seed: u64, scenario: &str, episode_steps: u64) -> 
     let episode = &read.metadata["lac.episode"];
     assert_eq!(episode["seed"], seed.to_string());
     assert_eq!(episode["scenario"], scenario);
-    assert_eq!(episode["policy"], "scripted");
+    assert_eq!(episode["policy"], policy);
     assert_eq!(episode["format"], "lac-record/1");
     // The commit the binary was built from: this checkout's, or "unknown" outside git.
     let head = Command::new("git")
@@ -321,7 +323,7 @@ fn eval_record_writes_one_valid_file_per_episode_and_replay_confirms_each() {
     assert_eq!(files(&dir), ["nominal-11.mcap", "nominal-12.mcap"]);
     for seed in [11u64, 12] {
         let path = dir.join(format!("nominal-{seed}.mcap"));
-        let steps = check_episode(&path, seed, "nominal", 30);
+        let steps = check_episode(&path, seed, "nominal", "scripted", 30);
 
         let out = lac(&["replay", path.to_str().expect("utf-8"), "--json"]);
         assert_eq!(
@@ -352,6 +354,102 @@ fn eval_record_writes_one_valid_file_per_episode_and_replay_confirms_each() {
             lines.contains(&format!("replay     same: {steps} steps bitwise equal")),
             "{lines}"
         );
+    }
+}
+
+#[test]
+fn train_record_writes_every_other_training_episode_and_replay_confirms_each() {
+    let scratch = Scratch::new("train");
+    // The corners recipe trains with hole errors and mounts drawn per episode, so a replay that
+    // rebuilt the nominal environment instead of training's would differ from the first step.
+    let shipped = workspace_root().join("configs/lac-bridge-corners-train-axial.toml");
+    let config = scratch.path("train.toml");
+    std::fs::write(
+        &config,
+        format!(
+            "extends = {:?}\n[task]\nepisode_steps = 20\n[sac]\nactor_hidden = [32, 32]\n\
+             critic_hidden = [32, 32]\nbatch_size = 16\nreplay_capacity = 2000\n\
+             warmup_steps = 30\n",
+            shipped.display().to_string()
+        ),
+    )
+    .expect("config can be written");
+    let (run, rec) = (scratch.path("run"), scratch.path("rec"));
+    let out = lac(&[
+        "--config",
+        config.to_str().expect("utf-8 path"),
+        "train",
+        "--local",
+        "--steps",
+        "100",
+        "--eval-every",
+        "100",
+        "--eval-episodes",
+        "1",
+        "--seed",
+        "3",
+        "--out",
+        run.to_str().expect("utf-8 path"),
+        "--record",
+        rec.to_str().expect("utf-8 path"),
+        "--record-every",
+        "2",
+    ]);
+    assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));
+    let summary: Value = serde_json::from_str(&text(&out.stdout)).expect("one JSON summary");
+
+    // Where each episode of the run started, from its log: index, first env step, steps.
+    let log = std::fs::read_to_string(run.join("episodes.csv")).expect("episodes.csv");
+    let mut episodes = Vec::new();
+    for line in log.lines().skip(1) {
+        let f: Vec<&str> = line.split(',').collect();
+        let (end, steps): (u64, u64) = (
+            f[1].parse().expect("env_steps"),
+            f[2].parse().expect("steps"),
+        );
+        episodes.push((f[0].parse::<u64>().expect("index"), end - steps, steps));
+    }
+    assert!(episodes.len() >= 5, "{log}");
+    let recorded: Vec<_> = episodes.iter().filter(|(i, _, _)| i % 2 == 0).collect();
+    let mut expected: Vec<String> = recorded
+        .iter()
+        .map(|(i, _, _)| format!("train-{i}.mcap"))
+        .collect();
+    expected.sort();
+    assert_eq!(files(&rec), expected);
+    assert_eq!(summary["recorded_episodes"], recorded.len(), "{summary}");
+
+    for &&(index, start, steps) in &recorded {
+        let path = rec.join(format!("train-{index}.mcap"));
+        let warm_up = start < 30;
+        let policy = if warm_up {
+            "warm-up: random actions (sac.warmup_actions) from its first step"
+        } else {
+            "training: the policy's exploratory action"
+        };
+        let seed = learner::episode_seed(3, index);
+        assert_eq!(check_episode(&path, seed, "train", policy, 20), steps);
+        let meta = read_and_validate(&std::fs::read(&path).expect("recording")).metadata;
+        // The policy that acted: none in warm-up, else the learner after its updates so far
+        // (one per step from the 30th on).
+        let version = if warm_up {
+            "none".to_owned()
+        } else {
+            format!("updates:{}", start + 1 - 30)
+        };
+        assert_eq!(meta["lac.episode"]["policy_version"], version);
+
+        let out = lac(&["replay", path.to_str().expect("utf-8"), "--json"]);
+        assert_eq!(
+            out.status.code(),
+            Some(0),
+            "{}{}",
+            text(&out.stdout),
+            text(&out.stderr)
+        );
+        let replayed: Value = serde_json::from_str(&text(&out.stdout)).expect("JSON");
+        assert_eq!(replayed["replay"]["same"], true, "{replayed}");
+        assert_eq!(replayed["steps"], steps);
     }
 }
 
@@ -418,7 +516,7 @@ fn replay_catches_a_tampered_action_and_a_tampered_seed() {
         &["--episodes", "1", "--scenario", "hole-error", "--seed", "5"],
     );
     let path = dir.join("hole-error-5.mcap");
-    let steps = check_episode(&path, 5, "hole-error", 12);
+    let steps = check_episode(&path, 5, "hole-error", "scripted", 12);
     assert!(
         steps > 4,
         "the episode must outlast the tampered step: {steps} steps"
@@ -493,7 +591,7 @@ fn materials_record_one_file_each_and_a_damaged_file_is_a_clear_error() {
         let material = scenario.strip_prefix("material:").expect("material:<name>");
         let file = format!("material-{material}-9.mcap");
         assert!(names.contains(&file), "{file} in {names:?}");
-        check_episode(&dir.join(&file), 9, scenario, 4);
+        check_episode(&dir.join(&file), 9, scenario, "scripted", 4);
     }
     let path = dir.join(&names[0]);
     let out = replay(&path);

@@ -418,6 +418,13 @@ pub struct TrainArgs {
     /// training's.
     #[arg(long, value_name = "FILE", requires = "select")]
     pub select_config: Option<PathBuf>,
+    /// Record a sample of the training episodes to DIR/train-<episode>.mcap (the format of
+    /// `lac eval --record`, scenario `train`: `lac replay` re-simulates one from its seed).
+    #[arg(long, value_name = "DIR", requires = "local")]
+    pub record: Option<PathBuf>,
+    /// Record the episodes whose index in the run is a multiple of this (0, N, 2N, ...).
+    #[arg(long, value_name = "N", default_value_t = 100, requires = "record")]
+    pub record_every: u64,
     /// Actor processes of the distributed trainer [default: the cores left after the
     /// learner's, at least 1].
     #[arg(long)]

@@ -311,7 +311,7 @@ pub(crate) fn scene(params: &EnvParams) -> DualArmScene {
 }
 
 /// A traced sample in the recorder's terms.
-fn low_level(s: &LowLevelSample) -> LowLevel {
+pub(crate) fn low_level(s: &LowLevelSample) -> LowLevel {
     LowLevel {
         t_s: s.t_s,
         f_env: s.f_env,

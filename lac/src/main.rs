@@ -22,6 +22,7 @@ mod run_record;
 mod select;
 mod stats;
 mod train;
+mod train_record;
 mod ur_sim;
 
 use std::io::Write;

@@ -1,6 +1,7 @@
 //! `lac replay FILE.mcap`: reads and checks a recording (`lac-record`: every checksum, every
 //! message against its schema), prints its summary, then re-simulates the episode from its
-//! recorded actions (the environment rebuilt from the recorded config, scenario and seed) and
+//! recorded actions (the environment rebuilt from the recorded config, scenario and seed; a
+//! training episode's scenario `train` is the training environment) and
 //! confirms that every step comes out bitwise the same: the observations, rewards, forces,
 //! depths and the outcome. Exit 0 when it does, 3 when it differs, 1 on an error.
 
@@ -12,6 +13,7 @@ use controller::task::{Env, Outcome};
 use lac_record::Recording;
 
 use crate::cli::ReplayArgs;
+use crate::train_record::TRAIN_SCENARIO;
 use crate::{eval, print};
 
 /// The scenario `lac bridge` records its episodes under.
@@ -139,8 +141,13 @@ pub fn run(args: &ReplayArgs) -> Result<ExitCode> {
 /// Re-simulates `rec` from its actions; the first difference from the recording, if any.
 fn resimulate(rec: &Recording) -> Result<Option<String>> {
     let cfg = lac_wire::config::from_str(&rec.meta.config_toml, "the recorded config")?;
-    let scenario = eval::scenario_named(&cfg, &rec.meta.scenario)?;
-    let mut env = PegInHoleEnv::new(EnvParams::from_config(&cfg, scenario));
+    // A training episode ran in the training environment (its hole error and mount draws).
+    let params = if rec.meta.scenario == TRAIN_SCENARIO {
+        EnvParams::training(&cfg)
+    } else {
+        EnvParams::from_config(&cfg, eval::scenario_named(&cfg, &rec.meta.scenario)?)
+    };
+    let mut env = PegInHoleEnv::new(params);
     let mut obs = env.reset(rec.meta.seed)?;
     for (i, step) in rec.steps.iter().enumerate() {
         let recorded = &step.observation;

@@ -3,7 +3,8 @@
 //! episode to `episodes.csv`, evaluates the deterministic policy on a fixed seed set every
 //! `--eval-every` environment steps into `curve.csv`, and checkpoints into the run directory,
 //! beside the record of its config and sessions (`run_record.rs`); with `--select`, it also
-//! keeps the policy that validates best (`select.rs`).
+//! keeps the policy that validates best (`select.rs`); with `--record`, it writes a sample of
+//! its episodes to MCAP (`train_record.rs`).
 
 use std::fmt::Write as _;
 use std::io::Write as _;
@@ -20,6 +21,7 @@ use learner::{LearnerParams, Policy, Trainer, evaluate};
 
 use crate::cli::TrainArgs;
 use crate::select::Selection;
+use crate::train_record::RecordedEnv;
 use crate::{config_file, print, run_record};
 
 /// Runs `lac train`.
@@ -46,6 +48,10 @@ pub fn run(args: &TrainArgs, config: Option<&Path>) -> Result<ExitCode> {
     // Training episodes may have a hole error (`task.train_hole_error_fraction`); the
     // evaluations of the curve are nominal.
     let env = PegInHoleEnv::new(EnvParams::training(&cfg));
+    let env = match &args.record {
+        Some(rec) => RecordedEnv::recording(env, rec, args.record_every, &path, &cfg)?,
+        None => RecordedEnv::plain(env),
+    };
     let env_params = EnvParams::from_config(&cfg, Scenario::NOMINAL);
     let resuming = args.resume && learner_file(&dir).exists();
     run_record::begin(&dir, &path, &cfg, seed, resuming)?;
@@ -120,9 +126,16 @@ pub fn run(args: &TrainArgs, config: Option<&Path>) -> Result<ExitCode> {
     };
     let mut next_eval = (trainer.env_steps() / args.eval_every + 1) * args.eval_every;
     let mut last_eval = None;
+    let note = |t: &mut Trainer<RecordedEnv>| {
+        let (episode, updates) = (t.episodes(), t.learner().updates());
+        let warm_up = t.env_steps() < params.warmup_steps;
+        t.env_mut().note(episode, updates, warm_up);
+    };
+    note(&mut trainer);
     // Past the budget, the running episode is finished: checkpoints are taken between episodes.
     while trainer.env_steps() < budget || !trainer.between_episodes() {
         let report = trainer.step()?;
+        note(&mut trainer);
         bar.inc(1);
         let Some(episode) = report.episode else {
             continue;
@@ -193,6 +206,7 @@ pub fn run(args: &TrainArgs, config: Option<&Path>) -> Result<ExitCode> {
             "eval_success_rate": last_eval.map(|e| e.success_rate),
             "eval_mean_return": last_eval.map(|e| e.mean_reward),
             "selected_env_steps": selection.as_ref().and_then(Selection::selected_at),
+            "recorded_episodes": args.record.as_ref().map(|_| trainer.env().recorded().len()),
         })
     )?;
     print(format_args!("{summary}"))?;

@@ -229,6 +229,12 @@ impl<E: Env> Trainer<E> {
         &self.env
     }
 
+    /// The environment, mutably: for what watches it (a recorder told the episode's index).
+    /// Resetting or stepping it behind the trainer's back breaks the run's bookkeeping.
+    pub fn env_mut(&mut self) -> &mut E {
+        &mut self.env
+    }
+
     /// Environment steps taken.
     pub fn env_steps(&self) -> u64 {
         self.env_steps
