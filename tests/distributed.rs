@@ -1,5 +1,5 @@
 //! Distributed training with the real processes over loopback Zenoh: `lac train` with two
-//! actors; malformed transitions counted and dropped; an actor killed with SIGKILL rejoining;
+//! actors, each recording a sample of its episodes; malformed transitions counted and dropped; an actor killed with SIGKILL rejoining;
 //! a learner stopped and restarted resuming from its checkpoint with growing weight versions.
 //! Small networks and budgets keep each test to seconds; every wait has a deadline.
 
@@ -176,11 +176,15 @@ fn two_actors_train_with_the_learner_over_loopback() {
     let (dir, config) = setup("train");
     let port = lac_transport::free_loopback_port();
     let out = dir.join("run");
+    let rec = dir.join("rec");
     let child = lac()
         .arg("--config")
         .arg(&config)
         .args(["train", "--steps", "1500", "--actors", "2", "--signing-key"])
         .arg(signing_key(&dir))
+        .arg("--record")
+        .arg(&rec)
+        .args(["--record-every", "2"])
         .args(["--listen", &format!("tcp/127.0.0.1:{port}"), "--out"])
         .arg(&out)
         .args(["--eval-every", "1000", "--eval-episodes", "2"])
@@ -222,6 +226,50 @@ fn two_actors_train_with_the_learner_over_loopback() {
         );
         assert_eq!(a["rejected_weights"].as_u64(), Some(0), "{a}");
     }
+    // Each actor recorded its even-numbered episodes (one a stop cut short is removed), and
+    // each recording re-simulates the same from its seed in the training environment.
+    let mut names: Vec<String> = std::fs::read_dir(&rec)
+        .expect("the recording folder")
+        .map(|e| e.expect("entry").file_name().to_string_lossy().into_owned())
+        .collect();
+    names.sort();
+    for a in &actors {
+        let id = a["actor"].as_u64().expect("the actor's id");
+        let prefix = format!("train-actor{id}-");
+        let episodes: Vec<u64> = names
+            .iter()
+            .filter_map(|n| n.strip_prefix(&prefix)?.strip_suffix(".mcap")?.parse().ok())
+            .collect();
+        assert!(
+            !episodes.is_empty(),
+            "actor {id} recorded nothing: {names:?}"
+        );
+        let ran = a["episodes"].as_u64().expect("episodes");
+        for k in episodes {
+            assert!(k % 2 == 0 && k < ran, "episode {k} of {ran}: {names:?}");
+            let path = rec.join(format!("{prefix}{k}.mcap"));
+            let replay = lac()
+                .args(["replay", "--json"])
+                .arg(&path)
+                .output()
+                .expect("lac replay runs");
+            let text = String::from_utf8_lossy(&replay.stdout);
+            assert!(replay.status.success(), "{}: {text}", path.display());
+            let summary: serde_json::Value = serde_json::from_str(&text).expect("JSON");
+            assert_eq!(summary["replay"]["same"], true, "{summary}");
+            assert_eq!(summary["scenario"], "train", "{summary}");
+            let seed = learner::episode_seed(actor::service::actor_seed(1, id as u32), k);
+            assert_eq!(summary["seed"], seed, "{summary}");
+        }
+    }
+    assert_eq!(
+        names.len(),
+        names
+            .iter()
+            .filter(|n| n.starts_with("train-actor"))
+            .count(),
+        "{names:?}"
+    );
     let curve = std::fs::read_to_string(out.join("curve.csv")).expect("curve.csv");
     assert!(curve.lines().count() >= 2, "no evaluation row: {curve}");
     assert!(

@@ -18,7 +18,8 @@
 //!   never sees half a batch;
 //! - once a second it publishes a heartbeat; after each episode, the episode's telemetry;
 //!   during every [`FORCES_EVERY_EPISODES`]-th episode, each step's low-level force samples
-//!   (every [`FORCES_DECIMATION`]-th), the environment tracing only then.
+//!   (every [`FORCES_DECIMATION`]-th), the environment tracing only then;
+//! - with an [`EpisodeRecorder`], the episodes it wants are handed to it step by step.
 //!
 //! Episode seeds come from the run seed and the actor id alone, so actor `i` of a run replays
 //! the same episodes whenever it is restarted.
@@ -26,7 +27,7 @@
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use controller::task::{Env, Outcome, Spaces};
+use controller::task::{Env, Observation, Outcome, Spaces, StepInfo};
 use lac_transport::zenoh::Wait as _;
 use lac_transport::{Inbox, Newest, Presence, PresenceEvent, TransportConfig, TransportError};
 use lac_wire::keys;
@@ -37,7 +38,7 @@ use lac_wire::msg::{
 use learner::service::wire_spaces;
 use learner::{Learner, LearnerParams, Policy, Rng, WarmupActions, episode_seed};
 
-use crate::env::PegInHoleEnv;
+use crate::env::{LowLevelSample, PegInHoleEnv};
 
 /// Episodes whose force samples are published: episode indices divisible by this (0, 10, ...).
 pub const FORCES_EVERY_EPISODES: u64 = 10;
@@ -60,6 +61,15 @@ pub enum ActorError {
     /// A message could not be encoded.
     #[error("encoding a message: {0}")]
     Encode(#[from] msg::EncodeError),
+    /// The episode recorder failed.
+    #[error("recording episode {episode}: {source}")]
+    Record {
+        /// The episode's index.
+        episode: u64,
+        /// The recorder's error.
+        #[source]
+        source: RecorderError,
+    },
     /// A publication failed.
     #[error("publishing on `{key}`: {message}")]
     Publish {
@@ -68,6 +78,47 @@ pub enum ActorError {
         /// Zenoh's message.
         message: String,
     },
+}
+
+/// The error an [`EpisodeRecorder`] reports.
+pub type RecorderError = Box<dyn std::error::Error + Send + Sync>;
+
+/// Where an actor hands the episodes it records (`lac actor --record` writes them to MCAP; this
+/// crate knows nothing of the format). An error from any call stops the actor.
+pub trait EpisodeRecorder: Send {
+    /// Whether to record episode `index`; asked before its reset.
+    fn wants(&self, index: u64) -> bool;
+    /// Episode `index` was reset with `seed` and is acted on by the policy after `version`
+    /// updates (`None`: the warm-up's random actions); `samples` are what the reset traced and
+    /// `observation` the first observation.
+    ///
+    /// # Errors
+    /// The recording cannot be started.
+    fn begin(
+        &mut self,
+        index: u64,
+        seed: u64,
+        version: Option<u64>,
+        samples: &[LowLevelSample],
+        observation: &Observation,
+    ) -> Result<(), RecorderError>;
+    /// One step of the episode: the samples it traced, the action taken, what the step
+    /// returned and the observation after it.
+    ///
+    /// # Errors
+    /// The step cannot be recorded.
+    fn step(
+        &mut self,
+        samples: &[LowLevelSample],
+        action: &[f64],
+        info: &StepInfo,
+        next: &Observation,
+    ) -> Result<(), RecorderError>;
+    /// The episode ended (`finished`), or a stop cut it short (not `finished`: no recording).
+    ///
+    /// # Errors
+    /// The recording cannot be finished.
+    fn end(&mut self, finished: bool) -> Result<(), RecorderError>;
 }
 
 /// Everything an actor needs.
@@ -136,6 +187,7 @@ pub struct Actor {
     seq: u64,
     last_heartbeat: Instant,
     steps_at_heartbeat: u64,
+    recorder: Option<Box<dyn EpisodeRecorder>>,
 }
 
 impl Actor {
@@ -182,8 +234,16 @@ impl Actor {
             seq: 0,
             last_heartbeat: Instant::now(),
             steps_at_heartbeat: 0,
+            recorder: None,
             cfg,
         })
+    }
+
+    /// Records the episodes `recorder` wants, the environment tracing them.
+    #[must_use]
+    pub fn with_recorder(mut self, recorder: Box<dyn EpisodeRecorder>) -> Self {
+        self.recorder = Some(recorder);
+        self
     }
 
     /// Runs episodes until `stop` is set, a [`Control::Stop`] arrives or `max_episodes` are
@@ -376,8 +436,18 @@ impl Actor {
         let version = self.policy.as_ref().map_or(0, |(_, v)| *v);
         let mut batch = TransitionBatch::empty(self.cfg.id, index, version, wire_spaces(&s));
         let traced = index.is_multiple_of(FORCES_EVERY_EPISODES);
-        self.env.set_tracing(traced);
+        let recorded = self.recorder.as_ref().is_some_and(|r| r.wants(index));
+        self.env.set_tracing(traced || recorded);
         let mut obs = self.env.reset(seed)?;
+        let record = |source| ActorError::Record {
+            episode: index,
+            source,
+        };
+        if recorded && let Some(r) = &mut self.recorder {
+            let version = self.policy.as_ref().map(|(_, v)| *v);
+            r.begin(index, seed, version, self.env.trace(), &obs)
+                .map_err(record)?;
+        }
         let mut action = vec![0.0; s.action_dim];
         let (mut ret, mut steps, mut max_force) = (0.0, 0u32, 0.0f64);
         loop {
@@ -406,6 +476,10 @@ impl Actor {
             );
             if traced {
                 self.publish_forces(index, steps);
+            }
+            if recorded && let Some(r) = &mut self.recorder {
+                r.step(self.env.trace(), &action, &info, &next)
+                    .map_err(record)?;
             }
             ret += info.reward;
             steps += 1;
@@ -446,9 +520,15 @@ impl Actor {
                 {
                     tracing::warn!("actor {}: episode telemetry: {e}", self.cfg.id);
                 }
+                if recorded && let Some(r) = &mut self.recorder {
+                    r.end(true).map_err(record)?;
+                }
                 return Ok(());
             }
             if stop.load(Ordering::SeqCst) {
+                if recorded && let Some(r) = &mut self.recorder {
+                    r.end(false).map_err(record)?;
+                }
                 return Ok(());
             }
             obs = next;

@@ -418,9 +418,10 @@ pub struct TrainArgs {
     /// training's.
     #[arg(long, value_name = "FILE", requires = "select")]
     pub select_config: Option<PathBuf>,
-    /// Record a sample of the training episodes to DIR/train-<episode>.mcap (the format of
-    /// `lac eval --record`, scenario `train`: `lac replay` re-simulates one from its seed).
-    #[arg(long, value_name = "DIR", requires = "local")]
+    /// Record a sample of the training episodes to DIR/train-<episode>.mcap (`--local`) or
+    /// DIR/train-actor<id>-<episode>.mcap (each actor's): the format of `lac eval --record`,
+    /// scenario `train`, which `lac replay` re-simulates from its seed.
+    #[arg(long, value_name = "DIR")]
     pub record: Option<PathBuf>,
     /// Record the episodes whose index in the run is a multiple of this (0, N, 2N, ...).
     #[arg(long, value_name = "N", default_value_t = 100, requires = "record")]
@@ -544,6 +545,13 @@ pub struct ActorArgs {
     /// Most transitions per published batch.
     #[arg(long, default_value_t = 50)]
     pub batch_len: usize,
+    /// Record a sample of this actor's episodes to DIR/train-actor<id>-<episode>.mcap (the
+    /// format of `lac eval --record`, scenario `train`).
+    #[arg(long, value_name = "DIR")]
+    pub record: Option<PathBuf>,
+    /// Record the episodes whose index is a multiple of this (0, N, 2N, ...).
+    #[arg(long, value_name = "N", default_value_t = 100, requires = "record")]
+    pub record_every: u64,
     /// Zenoh settings.
     #[command(flatten)]
     pub zenoh: ZenohArgs,

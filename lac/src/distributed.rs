@@ -21,6 +21,7 @@ use learner::service::{Service, ServiceConfig};
 use learner::{LearnerParams, Policy, evaluate};
 
 use crate::cli::{ActorArgs, LearnerArgs, TrainArgs, ZenohArgs};
+use crate::train_record::{ActorRecorder, Template};
 use crate::{config_file, print};
 
 /// A flag set by SIGINT, SIGTERM, or the process `parent_pid` (`--parent-pid`) going away.
@@ -144,7 +145,14 @@ pub fn actor(args: &ActorArgs, config: Option<&Path>) -> Result<ExitCode> {
         batch_len: args.batch_len,
         max_episodes: args.episodes,
     };
+    let template = match &args.record {
+        Some(dir) => Some(Template::new(dir, args.record_every, &path, &cfg, &env)?),
+        None => None,
+    };
     let mut actor = Actor::start(actor_cfg, env)?;
+    if let Some(t) = template {
+        actor = actor.with_recorder(Box::new(ActorRecorder::new(t, args.id)));
+    }
     let summary = actor.run(&stop)?;
     print(format_args!(
         "{}",
@@ -234,6 +242,12 @@ pub fn train(args: &TrainArgs, config: Option<&Path>) -> Result<ExitCode> {
         actor.arg("actor");
         common(&mut actor);
         actor.args(["--id", &id.to_string(), "--connect", &args.listen]);
+        if let Some(dir) = &args.record {
+            actor
+                .arg("--record")
+                .arg(dir)
+                .args(["--record-every", &args.record_every.to_string()]);
+        }
         children.push(ChildGuard {
             name: format!("actor {id}"),
             child: actor

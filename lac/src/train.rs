@@ -21,7 +21,7 @@ use learner::{LearnerParams, Policy, Trainer, evaluate};
 
 use crate::cli::TrainArgs;
 use crate::select::Selection;
-use crate::train_record::RecordedEnv;
+use crate::train_record::{RecordedEnv, Template};
 use crate::{config_file, print, run_record};
 
 /// Runs `lac train`.
@@ -49,7 +49,10 @@ pub fn run(args: &TrainArgs, config: Option<&Path>) -> Result<ExitCode> {
     // evaluations of the curve are nominal.
     let env = PegInHoleEnv::new(EnvParams::training(&cfg));
     let env = match &args.record {
-        Some(rec) => RecordedEnv::recording(env, rec, args.record_every, &path, &cfg)?,
+        Some(rec) => {
+            let template = Template::new(rec, args.record_every, &path, &cfg, &env)?;
+            RecordedEnv::recording(env, template)
+        }
         None => RecordedEnv::plain(env),
     };
     let env_params = EnvParams::from_config(&cfg, Scenario::NOMINAL);
