@@ -397,6 +397,27 @@ fn train_record_writes_every_other_training_episode_and_replay_confirms_each() {
     ]);
     assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));
     let summary: Value = serde_json::from_str(&text(&out.stdout)).expect("one JSON summary");
+    // No sample of no episodes: refused before training starts, naming the flag.
+    let zero = lac(&[
+        "--config",
+        config.to_str().expect("utf-8 path"),
+        "train",
+        "--local",
+        "--steps",
+        "10",
+        "--out",
+        scratch.path("zero").to_str().expect("utf-8 path"),
+        "--record",
+        scratch.path("zero-rec").to_str().expect("utf-8 path"),
+        "--record-every",
+        "0",
+    ]);
+    assert_eq!(zero.status.code(), Some(1));
+    assert!(
+        text(&zero.stderr).contains("--record-every must be at least 1, not 0"),
+        "{}",
+        text(&zero.stderr)
+    );
 
     // Where each episode of the run started, from its log: index, first env step, steps.
     let log = std::fs::read_to_string(run.join("episodes.csv")).expect("episodes.csv");
