@@ -566,25 +566,59 @@ impl PenetrationBound {
 
     /// The least move out of piece `index` for the peg at `peg` in the hole block's frame;
     /// `None` for an index the hole does not have.
+    ///
+    /// Along each of the piece's axes only the part of the peg level with the piece across the
+    /// other two can be in it, and a move along that axis leaves the part as it is; so the
+    /// peg's extent along the axis is taken over that part. Over the whole peg, a 300 mm peg
+    /// tilted 0.3 degrees in the bore reaches 0.8 mm farther across than its tip does, which
+    /// made "up out of the wall's top face" the least exit of a tip 1.7 mm down the bore and
+    /// pressed on the wall, and the re-aimed contact kicked the peg out of the bore (130-475 N).
     fn least_exit(&self, peg: &Pose, index: usize) -> Option<Exit> {
         let (piece, half) = self.pieces.get(index)?;
         let axis = peg.rotation * Vector::Z;
+        let w = [Vector::X, Vector::Y, Vector::Z].map(|v| piece.rotation * v);
+        let along = w.map(|w| w.dot(axis).clamp(-1.0, 1.0));
+        // The end discs' half extent along each axis, and the peg's centre on it.
+        let disc = along.map(|a| self.radius * (1.0 - a * a).sqrt());
+        let offset = w.map(|w| w.dot(peg.translation - piece.translation));
         let mut least = Exit {
             depth: f32::INFINITY,
             normal: Vector::Z,
             face: 0.0,
         };
-        for (k, w) in [Vector::X, Vector::Y, Vector::Z].into_iter().enumerate() {
-            let w = piece.rotation * w;
-            let along = w.dot(axis).clamp(-1.0, 1.0);
-            // The peg's half extent along w: its axis's half length and its end discs' radius.
-            let reach = self.half_length * along.abs() + self.radius * (1.0 - along * along).sqrt();
-            let offset = w.dot(peg.translation - piece.translation);
+        for k in 0..3 {
+            // The stretch [lo, hi] of the peg's axis whose discs reach into the piece's slabs
+            // across w[k].
+            let (mut lo, mut hi) = (-self.half_length, self.half_length);
+            for j in (0..3).filter(|&j| j != k) {
+                let reach = half[j] + disc[j];
+                if along[j].abs() < 1e-6 {
+                    if offset[j].abs() > reach {
+                        (lo, hi) = (1.0, -1.0);
+                    }
+                    continue;
+                }
+                let (a, b) = (
+                    (-reach - offset[j]) / along[j],
+                    (reach - offset[j]) / along[j],
+                );
+                lo = lo.max(a.min(b));
+                hi = hi.min(a.max(b));
+            }
+            if lo > hi {
+                // No part of the peg is level with the piece: they are apart.
+                least = Exit {
+                    depth: 0.0,
+                    normal: w[k],
+                    face: w[k].dot(piece.translation) + half[k],
+                };
+                break;
+            }
+            let (near, far) = (along[k] * lo, along[k] * hi);
+            let lowest = offset[k] + near.min(far) - disc[k];
+            let highest = offset[k] + near.max(far) + disc[k];
             // Out through the +w face, or through the -w face.
-            for (normal, depth) in [
-                (w, half[k] + reach - offset),
-                (-w, half[k] + reach + offset),
-            ] {
+            for (normal, depth) in [(w[k], half[k] - lowest), (-w[k], half[k] + highest)] {
                 if depth < least.depth {
                     least = Exit {
                         depth,
@@ -924,6 +958,45 @@ mod tests {
             exit.face,
             -bore
         );
+    }
+
+    #[test]
+    fn a_long_tilted_peg_pressed_on_the_wall_in_the_bore_exits_back_off_the_wall() {
+        // The shipped 300 mm peg, its tip 1.7 mm down the bore, tilted 0.33 degrees with its
+        // top toward wall 0 and its tip's edge pressed 20 µm into the wall: back off the wall
+        // by some 30 µm, not up and out of the wall's top face by 1.7 mm (over the whole peg,
+        // the top's lean reaches 0.86 mm farther across than the tip).
+        let (_, hole, r) = bound();
+        let peg = PegParams {
+            mass: 0.2,
+            radius: r,
+            length: 0.3,
+        };
+        let b = PenetrationBound::new(&peg, &hole::shapes(peg.radius, &hole));
+        let (tilt, r32) = (0.33f32.to_radians(), r as f32);
+        let rotation = Rotation::from_rotation_y(tilt);
+        // The tip's disc leans back from the wall by r (1 - cos): its low edge at x + r cos.
+        let bore = hole.bore_radius(r) as f32;
+        let tip = Vector::new(bore + 2e-5 - r32 * tilt.cos(), 0.0, -0.0017);
+        let pose = Pose::from_parts(tip + rotation * Vector::new(0.0, 0.0, 0.15), rotation);
+        let exit = b.least_exit(&pose, 0).expect("wall 0");
+        assert!(
+            (exit.normal + Vector::X).length() < 1e-5,
+            "{:?}, {} deep",
+            exit.normal,
+            exit.depth
+        );
+        // The peg is deepest in the wall where its side, leaning in, passes the wall's top
+        // face: the tip's 20 µm plus the lean over the 1.7 mm up to the mouth plane (10 µm).
+        let deepest_in = 2e-5 + 0.0017 * tilt.tan();
+        assert!(
+            (exit.depth - deepest_in).abs() < 1e-6,
+            "{} against {deepest_in}",
+            exit.depth
+        );
+        // Its tip 10 mm above the mouth, no part of it is level with any piece: in none.
+        let away = Pose::from_parts(Vector::new(0.0, 0.0, 0.16), rotation);
+        assert_eq!(deepest(&b, &away), 0.0);
     }
 
     #[test]
