@@ -1,5 +1,6 @@
 //! Physics tests of the rapier scene: static loads, the hole's mount, contact stiffness, the
-//! closed chain's drift, an offset insertion, the face around the hole and determinism. Each
+//! closed chain's drift, an offset insertion, the face around the hole, a tilted peg on the
+//! bore's wall and determinism. Each
 //! prints the figure it checks (`cargo test -p actor --test physics -- --nocapture`).
 
 use actor::params::{HoleParams, MountParams, SceneParams};
@@ -461,4 +462,45 @@ fn a_peg_sliding_over_the_rim_stays_on_it_until_it_reaches_the_bore() {
         assert!(max_force < 10.0, "{max_force} N sliding at {angle} degrees");
         assert!(depth > 0.008, "the peg stopped at {depth} m over the bore");
     }
+}
+
+#[test]
+fn a_tilted_peg_pressed_on_the_wall_just_inside_the_mouth_stays_in_the_bore() {
+    // The tip 2 mm down the bore, the peg leaning half a degree with its top toward +y and
+    // pushed 3 mm that way: its side presses the wall. Over the whole 300 mm peg the lean
+    // reaches 1.3 mm farther across than the tip, which once made the contact hook take "up
+    // out of the wall" for the least way out and kick the peg out of the bore (130-475 N).
+    let p = params();
+    let mut rig = Rig::nominal(&p);
+    rig.move_to(
+        Vector3::new(0.0, 0.0, MOUTH[2] + 0.5 * p.peg.length - 0.002),
+        0.05,
+    );
+    rig.hold(100);
+    rig.target.rotation =
+        nalgebra::UnitQuaternion::from_euler_angles(-0.5f64.to_radians(), 0.0, 0.0);
+    let start = rig.target.translation.vector;
+    let goal = start + Vector3::new(0.0, 0.003, 0.0);
+    let (mut max_force, mut max_jump, mut min_depth) = (0.0f64, 0.0f64, f64::INFINITY);
+    let mut last = rig.scene.env_wrench().force;
+    let dt = p.dt;
+    for k in 0..1000 {
+        let along = (k as f64 * 0.005 * dt / 0.003).min(1.0);
+        // 5 mm/s across, then held.
+        rig.target.translation.vector = start + (goal - start) * along;
+        rig.step();
+        let f = rig.scene.env_wrench().force;
+        max_force = max_force.max(f.norm());
+        max_jump = max_jump.max((f - last).norm());
+        min_depth = min_depth.min(rig.scene.depth());
+        last = f;
+    }
+    println!(
+        "largest |F_env| {max_force:.1} N, largest jump between samples {max_jump:.1} N, \
+         least depth {:.2} mm",
+        min_depth * 1e3
+    );
+    assert!(last.y < -5.0, "the wall should push back along -y: {last}");
+    assert!(min_depth > 0.0015, "the peg left the bore: {min_depth} m");
+    assert!(max_jump < 20.0, "a kick of {max_jump} N in one sample");
 }
