@@ -853,6 +853,55 @@ fn train_local_learns_checkpoints_and_resumes() {
 }
 
 #[test]
+fn a_run_under_a_config_that_extends_another_resumes_from_its_own_directory() {
+    // The run directory is not beside the configs: the `extends` path, relative to the config,
+    // means nothing from there, so the run keeps its config with the chain laid out.
+    let scratch = Scratch::new("extends");
+    let base = small_learner_config(&scratch);
+    let configs = scratch.0.join("configs");
+    std::fs::create_dir_all(&configs).expect("configs folder");
+    std::fs::rename(&base, configs.join("base.toml")).expect("moved");
+    let config = configs.join("derived.toml");
+    std::fs::write(
+        &config,
+        "extends = \"base.toml\"\n\n[task]\nepisode_steps = 40\n",
+    )
+    .expect("written");
+    let out = scratch.0.join("runs/derived");
+    let train = |steps: &str, resume: bool| {
+        let mut args = vec![
+            "--config",
+            config.to_str().expect("utf-8 path"),
+            "train",
+            "--local",
+            "--steps",
+            steps,
+            "--eval-every",
+            "100",
+            "--eval-episodes",
+            "1",
+            "--out",
+            out.to_str().expect("utf-8 path"),
+        ];
+        if resume {
+            args.push("--resume");
+        }
+        let output = lac(&args);
+        assert_eq!(output.status.code(), Some(0), "{}", stderr(&output));
+        serde_json::from_str::<serde_json::Value>(&stdout(&output)).expect("one JSON summary")
+    };
+    let first = train("100", false);
+    let stored = std::fs::read_to_string(out.join("config.toml")).expect("config.toml");
+    assert!(!stored.contains("extends"), "{stored}");
+    assert!(stored.contains("episode_steps = 40"), "{stored}");
+    let second = train("160", true);
+    assert!(
+        second["env_steps"].as_u64() > first["env_steps"].as_u64(),
+        "{second} after {first}"
+    );
+}
+
+#[test]
 fn train_local_select_keeps_the_policy_that_validates_best() {
     let scratch = Scratch::new("select");
     let config = small_learner_config(&scratch);

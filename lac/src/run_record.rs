@@ -1,7 +1,8 @@
 //! A run directory's record of how it was made: `config.toml`, the config file it trains
-//! under, verbatim, and `run.json`, one entry per start or resume of its training (the commit
-//! the binary was built from, the command line, the seed, when), so that a checkpoint found
-//! later says what produced it, and a resume under different settings is refused.
+//! under (verbatim, or with its `extends` chain laid out, so it reads on its own), and
+//! `run.json`, one entry per start or resume of its training (the commit the binary was built
+//! from, the command line, the seed, when), so that a checkpoint found later says what produced
+//! it, and a resume under different settings is refused.
 
 use std::path::Path;
 use std::time::{SystemTime, UNIX_EPOCH};
@@ -10,7 +11,8 @@ use anyhow::{Context, Result, bail};
 use lac_wire::config::Config;
 use serde::{Deserialize, Serialize};
 
-/// The config a run trains under, a verbatim copy of the file it was started with.
+/// The config a run trains under: a verbatim copy of the file it was started with, or of a file
+/// that `extends` another, the chain laid out as one text.
 pub const CONFIG_FILE: &str = "config.toml";
 /// The run's sessions, as [`RunRecord`] in JSON.
 pub const RECORD_FILE: &str = "run.json";
@@ -81,9 +83,10 @@ pub fn begin(dir: &Path, config: &Path, cfg: &Config, seed: u64, resuming: bool)
             );
         }
     } else {
-        let text = std::fs::read(config)
-            .with_context(|| format!("cannot read the config {}", config.display()))?;
-        write_atomically(&stored, &text)?;
+        // Complete in itself, so a resume can read it wherever the run directory is: a config
+        // that `extends` another is stored with the chain laid out.
+        let text = crate::eval::config_text(config, cfg)?;
+        write_atomically(&stored, text.as_bytes())?;
     }
     let mut record = if resuming {
         read(dir)?.unwrap_or_default()
