@@ -578,7 +578,7 @@ impl PenetrationBound {
         let axis = peg.rotation * Vector::Z;
         let w = [Vector::X, Vector::Y, Vector::Z].map(|v| piece.rotation * v);
         let along = w.map(|w| w.dot(axis).clamp(-1.0, 1.0));
-        // The end discs' half extent along each axis, and the peg's centre on it.
+        // A cross-section's (a disc's) half extent along each axis, and the peg's centre on it.
         let disc = along.map(|a| self.radius * (1.0 - a * a).sqrt());
         let offset = w.map(|w| w.dot(peg.translation - piece.translation));
         let mut least = Exit {
