@@ -709,6 +709,34 @@ fn small_learner_config(scratch: &Scratch) -> PathBuf {
     ])
 }
 
+/// `lac --config CONFIG train --local` for `steps` into `out`, evaluating one episode every
+/// 100 steps; `--resume` if `resume`.
+fn train_local_args<'a>(
+    config: &'a str,
+    steps: &'a str,
+    out: &'a str,
+    resume: bool,
+) -> Vec<&'a str> {
+    let mut args = vec![
+        "--config",
+        config,
+        "train",
+        "--local",
+        "--steps",
+        steps,
+        "--eval-every",
+        "100",
+        "--eval-episodes",
+        "1",
+        "--out",
+        out,
+    ];
+    if resume {
+        args.push("--resume");
+    }
+    args
+}
+
 #[test]
 fn train_local_learns_checkpoints_and_resumes() {
     let scratch = Scratch::new("train");
@@ -717,24 +745,7 @@ fn train_local_learns_checkpoints_and_resumes() {
     let config = config.to_str().expect("utf-8 path");
     let out_s = out.to_str().expect("utf-8 path");
     let run = |config: &str, steps: &str, resume: bool| {
-        let mut args = vec![
-            "--config",
-            config,
-            "train",
-            "--local",
-            "--steps",
-            steps,
-            "--eval-every",
-            "100",
-            "--eval-episodes",
-            "1",
-            "--out",
-            out_s,
-        ];
-        if resume {
-            args.push("--resume");
-        }
-        lac(&args)
+        lac(&train_local_args(config, steps, out_s, resume))
     };
     let train = |config: &str, steps: &str, resume: bool| {
         let output = run(config, steps, resume);
@@ -868,25 +879,12 @@ fn a_run_under_a_config_that_extends_another_resumes_from_its_own_directory() {
     )
     .expect("written");
     let out = scratch.0.join("runs/derived");
+    let (config, out_s) = (
+        config.to_str().expect("utf-8 path"),
+        out.to_str().expect("utf-8 path"),
+    );
     let train = |steps: &str, resume: bool| {
-        let mut args = vec![
-            "--config",
-            config.to_str().expect("utf-8 path"),
-            "train",
-            "--local",
-            "--steps",
-            steps,
-            "--eval-every",
-            "100",
-            "--eval-episodes",
-            "1",
-            "--out",
-            out.to_str().expect("utf-8 path"),
-        ];
-        if resume {
-            args.push("--resume");
-        }
-        let output = lac(&args);
+        let output = lac(&train_local_args(config, steps, out_s, resume));
         assert_eq!(output.status.code(), Some(0), "{}", stderr(&output));
         serde_json::from_str::<serde_json::Value>(&stdout(&output)).expect("one JSON summary")
     };

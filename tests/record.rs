@@ -214,6 +214,22 @@ fn pose(v: &Value, translation: &str, rotation: &str) -> Isometry3<f64> {
 
 /// Checks one recorded episode: counts, metadata, the frame tree against the arms' poses.
 /// Returns the steps.
+/// `lac replay --json` of `path`, which must exit 0 with the episode re-simulated the same;
+/// its summary.
+fn replayed_the_same(path: &Path) -> Value {
+    let out = lac(&["replay", path.to_str().expect("utf-8"), "--json"]);
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}{}",
+        text(&out.stdout),
+        text(&out.stderr)
+    );
+    let summary: Value = serde_json::from_str(&text(&out.stdout)).expect("JSON");
+    assert_eq!(summary["replay"]["same"], true, "{summary}");
+    summary
+}
+
 /// Checks the recording at `path` of an episode of `episode_steps` at most, seeded `seed`, in
 /// `scenario`, run by `policy` (the `lac.episode` metadata's name); its steps.
 fn check_episode(path: &Path, seed: u64, scenario: &str, policy: &str, episode_steps: u64) -> u64 {
@@ -325,16 +341,7 @@ fn eval_record_writes_one_valid_file_per_episode_and_replay_confirms_each() {
         let path = dir.join(format!("nominal-{seed}.mcap"));
         let steps = check_episode(&path, seed, "nominal", "scripted", 30);
 
-        let out = lac(&["replay", path.to_str().expect("utf-8"), "--json"]);
-        assert_eq!(
-            out.status.code(),
-            Some(0),
-            "{}{}",
-            text(&out.stdout),
-            text(&out.stderr)
-        );
-        let summary: Value = serde_json::from_str(&text(&out.stdout)).expect("JSON");
-        assert_eq!(summary["replay"]["same"], true, "{summary}");
+        let summary = replayed_the_same(&path);
         assert_eq!(summary["steps"], steps);
         assert_eq!(summary["seed"], seed);
         assert_eq!(
@@ -460,17 +467,7 @@ fn train_record_writes_every_other_training_episode_and_replay_confirms_each() {
         };
         assert_eq!(meta["lac.episode"]["policy_version"], version);
 
-        let out = lac(&["replay", path.to_str().expect("utf-8"), "--json"]);
-        assert_eq!(
-            out.status.code(),
-            Some(0),
-            "{}{}",
-            text(&out.stdout),
-            text(&out.stderr)
-        );
-        let replayed: Value = serde_json::from_str(&text(&out.stdout)).expect("JSON");
-        assert_eq!(replayed["replay"]["same"], true, "{replayed}");
-        assert_eq!(replayed["steps"], steps);
+        assert_eq!(replayed_the_same(&path)["steps"], steps);
     }
 }
 

@@ -445,20 +445,13 @@ pub(crate) fn run_episode(
                 w.low_level(s)?;
                 t = s.t_s;
             }
-            w.high_level(&HighLevel {
-                step: steps,
-                t_start_s,
-                t_end_s: t,
-                observation: &obs,
-                action: &action,
-                reward: info.reward,
-                outcome: info.outcome,
-                terminated: info.terminated,
-                truncated: info.truncated,
-                max_force: info.max_force,
-                depth: info.depth,
-                clipped: info.clipped,
-            })?;
+            w.high_level(&HighLevel::of_step(
+                steps,
+                (t_start_s, t),
+                &obs,
+                &action,
+                &info,
+            ))?;
         }
         steps += 1;
         max_force = max_force.max(info.max_force);

@@ -146,20 +146,13 @@ impl EpisodeFile {
             self.writer.low_level(&eval::low_level(s))?;
             self.t_s = s.t_s;
         }
-        self.writer.high_level(&HighLevel {
-            step: self.step,
-            t_start_s,
-            t_end_s: self.t_s,
-            observation: &self.observation,
+        self.writer.high_level(&HighLevel::of_step(
+            self.step,
+            (t_start_s, self.t_s),
+            &self.observation,
             action,
-            reward: info.reward,
-            outcome: info.outcome,
-            terminated: info.terminated,
-            truncated: info.truncated,
-            max_force: info.max_force,
-            depth: info.depth,
-            clipped: info.clipped,
-        })?;
+            info,
+        ))?;
         self.step += 1;
         self.observation.clone_from(next);
         Ok(())
@@ -213,8 +206,8 @@ struct Noted {
 
 /// Where a recorded environment is in its episode.
 enum State {
-    /// No episode yet.
-    Idle,
+    /// Not recording: no episode yet, one not sampled, or one finished.
+    Off,
     /// Reset, not stepped yet: whether to record is decided on the first step.
     Reset {
         seed: u64,
@@ -223,8 +216,6 @@ enum State {
     },
     /// Writing this episode, with its index in the run.
     Writing(u64, Box<EpisodeFile>),
-    /// Not recording this episode.
-    Skipping,
 }
 
 /// The recording side of a [`RecordedEnv`].
@@ -252,7 +243,7 @@ impl RecordedEnv {
             recorder: Some(Recorder {
                 template,
                 noted: None,
-                state: State::Idle,
+                state: State::Off,
                 written: Vec::new(),
             }),
         }
@@ -287,7 +278,7 @@ impl Recorder {
         observation: Observation,
     ) -> Result<State, RecordedEnvError> {
         let Some(noted) = self.noted.filter(|n| self.template.wants(n.episode)) else {
-            return Ok(State::Skipping);
+            return Ok(State::Off);
         };
         let name = format!("train-{}", noted.episode);
         let file = self
@@ -329,7 +320,7 @@ impl Env for RecordedEnv {
         let Some(r) = &mut self.recorder else {
             return Ok(self.env.step(action)?);
         };
-        r.state = match std::mem::replace(&mut r.state, State::Idle) {
+        r.state = match std::mem::replace(&mut r.state, State::Off) {
             State::Reset {
                 seed,
                 samples,
@@ -337,7 +328,7 @@ impl Env for RecordedEnv {
             } => r.begin(seed, &samples, observation)?,
             other => other,
         };
-        if matches!(r.state, State::Skipping) {
+        if matches!(r.state, State::Off) {
             self.env.set_tracing(false);
         }
         let (next, info) = self.env.step(action)?;
@@ -347,7 +338,7 @@ impl Env for RecordedEnv {
                 .map_err(|source| RecordedEnvError::Record { episode, source })?;
         }
         if (info.terminated || info.truncated)
-            && let State::Writing(episode, file) = std::mem::replace(&mut r.state, State::Idle)
+            && let State::Writing(episode, file) = std::mem::replace(&mut r.state, State::Off)
         {
             let path = file
                 .finish()

@@ -6,7 +6,7 @@ use std::io::{BufWriter, Seek, Write};
 use std::path::Path;
 
 use controller::Wrench;
-use controller::task::{Observation, Outcome};
+use controller::task::{Observation, Outcome, StepInfo};
 use controller::ur::Joints;
 use mcap::records::{MessageHeader, Metadata};
 use mcap::write::{WriteOptions, Writer};
@@ -123,6 +123,33 @@ pub struct HighLevel<'a> {
     pub depth: f64,
     /// Action entries clipped into [-1, 1].
     pub clipped: usize,
+}
+
+impl<'a> HighLevel<'a> {
+    /// Step `step` of a simulated episode, from `t_start_s` to `t_end_s`: `action` chosen on
+    /// `observation`, and what the environment returned for it.
+    pub fn of_step(
+        step: usize,
+        (t_start_s, t_end_s): (f64, f64),
+        observation: &'a Observation,
+        action: &'a [f64],
+        info: &StepInfo,
+    ) -> Self {
+        Self {
+            step,
+            t_start_s,
+            t_end_s,
+            observation,
+            action,
+            reward: info.reward,
+            outcome: info.outcome,
+            terminated: info.terminated,
+            truncated: info.truncated,
+            max_force: info.max_force,
+            depth: info.depth,
+            clipped: info.clipped,
+        }
+    }
 }
 
 /// The channel ids, in [`CHANNELS`] order.
