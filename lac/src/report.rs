@@ -738,10 +738,12 @@ impl Serialize for Intervals {
 /// seeds), and the side of a threshold the claim needs it on.
 #[derive(Debug, Clone, Serialize)]
 struct Evidence {
-    /// What is estimated: an ablation LAC is compared with, a material, or LAC itself.
+    /// What is estimated: an ablation LAC is compared with, a material, LAC itself, or (for the
+    /// claims about fixed impedance and damping) what the interval compares.
     label: String,
-    /// The unit of the interval: `N` (LAC's max force minus the ablation's), `pp` (LAC's
-    /// success rate minus the ablation's, in percentage points) or `%` (a success rate).
+    /// The unit of the interval: `N` (a difference of mean max forces, usually LAC's minus the
+    /// ablation's), `steps` (of mean assembly steps), `pp` (LAC's success rate minus the
+    /// ablation's, in percentage points) or `%` (a success rate).
     unit: &'static str,
     interval: stats::Interval,
     threshold: f64,
@@ -837,20 +839,56 @@ fn evidence_cell(claim: &Claim) -> String {
 /// The two ablations of a family, in its order after LAC, as the intervals name them.
 const ABLATION_LABELS: [&str; 2] = ["w/ fixed Imp", "w/o LSTM"];
 
-/// LAC's max force minus an ablation's: the claim needs it below zero.
-fn force_evidence(label: &str, lac: &Summary, other: &Summary) -> Option<Evidence> {
-    let sample = |s: &Summary| stats::Sample {
+/// A summary's maximum contact forces, over all its trials.
+fn force_sample(s: &Summary) -> stats::Sample {
+    stats::Sample {
         mean: s.max_force_mean,
         population_std: s.max_force_std,
         n: s.trials,
-    };
+    }
+}
+
+/// A summary's assembly steps, over its successful trials (`None` without any).
+fn steps_sample(s: &Summary) -> Option<stats::Sample> {
+    Some(stats::Sample {
+        mean: s.steps_mean?,
+        population_std: s.steps_std?,
+        n: s.successes,
+    })
+}
+
+/// `a`'s mean minus `b`'s in `unit` (`N` or `steps`): the claim needs it above zero if
+/// `needs_above`, else below.
+fn difference_evidence(
+    label: &str,
+    unit: &'static str,
+    a: stats::Sample,
+    b: stats::Sample,
+    needs_above: bool,
+) -> Option<Evidence> {
     Some(Evidence {
         label: label.to_owned(),
-        unit: "N",
-        interval: stats::mean_difference(sample(lac), sample(other))?,
+        unit,
+        interval: stats::mean_difference(a, b)?,
         threshold: 0.0,
-        needs_above: false,
+        needs_above,
     })
+}
+
+/// LAC's max force minus an ablation's: the claim needs it below zero.
+fn force_evidence(label: &str, lac: &Summary, other: &Summary) -> Option<Evidence> {
+    difference_evidence(label, "N", force_sample(lac), force_sample(other), false)
+}
+
+/// LAC's mean assembly steps minus an ablation's: the claim needs it below zero.
+fn steps_evidence(label: &str, lac: &Summary, other: &Summary) -> Option<Evidence> {
+    difference_evidence(
+        label,
+        "steps",
+        steps_sample(lac)?,
+        steps_sample(other)?,
+        false,
+    )
 }
 
 /// LAC's success rate minus an ablation's, in percentage points: the claim needs it above zero.
@@ -1245,6 +1283,31 @@ fn test_claims(results: &[AlgorithmResult], cfg: &Config, family: &Family, out: 
         v_force,
         e_force,
     );
+    let (ours, (v_fixed, e_fixed), v_balance) = match eval_missing(&family.names) {
+        Some(m) => (
+            String::new(),
+            (Verdict::Untested(m.clone()), Vec::new()),
+            Verdict::Untested(m),
+        ),
+        None => {
+            let s: Vec<&Summary> = hole.iter().map(|h| h.1.expect("evaluated")).collect();
+            (force_and_steps(&s), fixed_impedance_worst(&s), balance(&s))
+        }
+    };
+    push(
+        "V.B, hole error",
+        "LAC w/ fixed Imp has the largest maximum contact force and the most assembly steps of the three.",
+        ours.clone(),
+        v_fixed,
+        e_fixed,
+    );
+    push(
+        "V.B, hole error",
+        "LAC better balances assembly speed and contact force: an ablation faster than LAC presses harder (paper: w/o LSTM slightly faster, at a larger force; here: no ablation has both the lower force and the fewer steps).",
+        ours,
+        v_balance,
+        Vec::new(),
+    );
 
     // Materials (V.B, second scenario, Tables II and III).
     let materials: Vec<String> = cfg
@@ -1364,6 +1427,32 @@ fn test_claims(results: &[AlgorithmResult], cfg: &Config, family: &Family, out: 
         v,
         evidence,
     );
+    let (ours, v, evidence) = match eval_missing(&family.names) {
+        Some(m) => (String::new(), Verdict::Untested(m), Vec::new()),
+        None => fewest_steps(&materials, &family.names, &|n, m| {
+            by(n).and_then(|a| a.scenario(m))
+        }),
+    };
+    push(
+        "V.B, Table III",
+        "LAC needs the fewest assembly steps in every material environment.",
+        ours,
+        v,
+        evidence,
+    );
+    let (ours, v, evidence) = match eval_missing(&family.names) {
+        Some(m) => (String::new(), Verdict::Untested(m), Vec::new()),
+        None => damping_raises_force(&materials, &family.names, &|n, m| {
+            by(n).and_then(|a| a.scenario(m))
+        }),
+    };
+    push(
+        "V.B, Table II",
+        "All three algorithms press harder in the large-damping environments than in the small-damping ones of the same stiffness.",
+        ours,
+        v,
+        evidence,
+    );
     let stiff: Vec<&String> = materials.iter().filter(|m| m.contains(":kl_")).collect();
     let (ours, v) = match (by(fixed_name).filter(|a| a.evaluated()), stiff.is_empty()) {
         (Some(a), false) => {
@@ -1404,6 +1493,174 @@ fn test_claims(results: &[AlgorithmResult], cfg: &Config, family: &Family, out: 
         v,
         Vec::new(),
     );
+}
+
+/// A family's scenario summaries by algorithm and scenario name.
+type Lookup<'a> = dyn Fn(&str, &str) -> Option<&'a Summary> + 'a;
+
+/// Mean assembly steps for ordering: a summary without a success did not complete, which
+/// ranks behind any number of steps (as the paper's "None" in Table III).
+fn steps_rank(s: &Summary) -> f64 {
+    s.steps_mean.unwrap_or(f64::INFINITY)
+}
+
+/// `max force N, LAC / w/ fixed Imp / w/o LSTM: 17.4 / 17.7 / 16.2; steps: 99.6 / - / 111.9`
+/// for a family's summaries of one scenario (`-`: no success).
+fn force_and_steps(s: &[&Summary]) -> String {
+    let join = |f: &dyn Fn(&Summary) -> String| s.iter().map(|x| f(x)).collect::<Vec<_>>();
+    format!(
+        "max force N, LAC / w/ fixed Imp / w/o LSTM: {}; steps: {}",
+        join(&|x| format!("{:.1}", x.max_force_mean)).join(" / "),
+        join(&|x| x.steps_mean.map_or("-".into(), |v| format!("{v:.1}"))).join(" / "),
+    )
+}
+
+/// The paper's reading of its Fig. 9 on a family's hole-error summaries (LAC, w/ fixed Imp,
+/// w/o LSTM): fixed impedance's mean max force and mean steps both above the other two's, with
+/// the intervals of fixed impedance's minus each other's (the steps' where both succeeded).
+fn fixed_impedance_worst(s: &[&Summary]) -> (Verdict, Vec<Evidence>) {
+    let fixed = s[1];
+    let others = [(s[0], "vs LAC"), (s[2], "vs w/o LSTM")];
+    let holds = others
+        .iter()
+        .all(|(x, _)| fixed.max_force_mean > x.max_force_mean && steps_rank(fixed) > steps_rank(x));
+    let forces = others.iter().filter_map(|(x, label)| {
+        difference_evidence(label, "N", force_sample(fixed), force_sample(x), true)
+    });
+    let steps = others.iter().filter_map(|(x, label)| {
+        difference_evidence(label, "steps", steps_sample(fixed)?, steps_sample(x)?, true)
+    });
+    (verdict(holds), forces.chain(steps).collect())
+}
+
+/// Whether LAC balances speed and force on a family's summaries of one scenario: no ablation
+/// has both the lower mean max force and the fewer mean steps.
+fn balance(s: &[&Summary]) -> Verdict {
+    let lac = s[0];
+    verdict(
+        s[1..]
+            .iter()
+            .all(|x| !(x.max_force_mean < lac.max_force_mean && steps_rank(x) < steps_rank(lac))),
+    )
+}
+
+/// The family's summaries of `material`, by the family's names, or what is missing.
+fn material_summaries<'a>(
+    material: &str,
+    names: &[&str; 3],
+    lookup: &Lookup<'a>,
+) -> Result<[&'a Summary; 3], Verdict> {
+    let short = material.trim_start_matches("material:");
+    let mut out = Vec::with_capacity(3);
+    for n in names {
+        out.push(
+            lookup(n, material)
+                .ok_or_else(|| Verdict::Untested(format!("no {short} evaluation of {n}")))?,
+        );
+    }
+    Ok([out[0], out[1], out[2]])
+}
+
+/// Table III's ordering: in every material LAC's mean steps below both ablations' (an
+/// ablation with no success did not complete), with LAC's minus each ablation's intervals.
+fn fewest_steps(
+    materials: &[String],
+    names: &[&str; 3],
+    lookup: &Lookup<'_>,
+) -> (String, Verdict, Vec<Evidence>) {
+    if materials.is_empty() {
+        return (
+            String::new(),
+            Verdict::Untested("no material in the config".into()),
+            Vec::new(),
+        );
+    }
+    let (mut parts, mut evidence, mut fewest) = (Vec::new(), Vec::new(), true);
+    for m in materials {
+        let s = match material_summaries(m, names, lookup) {
+            Ok(s) => s,
+            Err(v) => return (String::new(), v, Vec::new()),
+        };
+        let short = m.trim_start_matches("material:");
+        fewest &= s[1..].iter().all(|x| steps_rank(s[0]) < steps_rank(x));
+        evidence.extend(
+            ABLATION_LABELS
+                .iter()
+                .zip(&s[1..])
+                .filter_map(|(label, x)| steps_evidence(&format!("{short} {label}"), s[0], x)),
+        );
+        let steps: Vec<String> = s
+            .iter()
+            .map(|x| x.steps_mean.map_or("-".into(), |v| format!("{v:.1}")))
+            .collect();
+        parts.push(format!("{short}: {}", steps.join(" / ")));
+    }
+    (
+        format!("steps, LAC / w/ fixed Imp / w/o LSTM: {}", parts.join("; ")),
+        verdict(fewest),
+        evidence,
+    )
+}
+
+/// Table II's damping ordering: for each algorithm of the family and each stiffness with both a
+/// large- and a small-damping material (`<k>_bl`, `<k>_bs`), the mean max force with large
+/// damping above that with small, with the intervals of large's minus small's.
+fn damping_raises_force(
+    materials: &[String],
+    names: &[&str; 3],
+    lookup: &Lookup<'_>,
+) -> (String, Verdict, Vec<Evidence>) {
+    let pairs: Vec<(&str, &String, &String)> = materials
+        .iter()
+        .filter_map(|large| {
+            let stiffness = large.strip_suffix("_bl")?;
+            let small = materials
+                .iter()
+                .find(|m| m.strip_suffix("_bs") == Some(stiffness))?;
+            Some((stiffness.trim_start_matches("material:"), large, small))
+        })
+        .collect();
+    if pairs.is_empty() {
+        let why =
+            "no pair of large- and small-damping materials (`<k>_bl`, `<k>_bs`) in the config";
+        return (String::new(), Verdict::Untested(why.into()), Vec::new());
+    }
+    let labels = ["LAC", ABLATION_LABELS[0], ABLATION_LABELS[1]];
+    let (mut parts, mut evidence, mut higher) = (vec![Vec::new(); 3], Vec::new(), true);
+    for (stiffness, large, small) in &pairs {
+        let (l, s) = match (
+            material_summaries(large, names, lookup),
+            material_summaries(small, names, lookup),
+        ) {
+            (Ok(l), Ok(s)) => (l, s),
+            (Err(v), _) | (_, Err(v)) => return (String::new(), v, Vec::new()),
+        };
+        for (i, label) in labels.iter().enumerate() {
+            let d = l[i].max_force_mean - s[i].max_force_mean;
+            higher &= d > 0.0;
+            parts[i].push(format!("{stiffness} {d:+.1}"));
+            evidence.extend(difference_evidence(
+                &format!("{label} {stiffness}"),
+                "N",
+                force_sample(l[i]),
+                force_sample(s[i]),
+                true,
+            ));
+        }
+    }
+    let listed: Vec<String> = labels
+        .iter()
+        .zip(&parts)
+        .map(|(label, p)| format!("{label} {}", p.join(", ")))
+        .collect();
+    (
+        format!(
+            "max force with large minus small damping, N: {}",
+            listed.join("; ")
+        ),
+        verdict(higher),
+        evidence,
+    )
 }
 
 /// What the markdown is made of.
@@ -1541,11 +1798,13 @@ fn markdown(c: &Page<'_>) -> String {
     let _ = writeln!(m, "\n## What holds and what does not\n");
     let _ = writeln!(
         m,
-        "Each test claim that compares rates or mean forces has its 95 % confidence intervals \
-         beside it, over the evaluation trials of the checkpoints (pooled over seeds): LAC's \
-         success rate (Wilson's score interval), LAC's rate minus an ablation's in percentage \
-         points (Newcombe's hybrid score interval) and LAC's mean max force minus an \
-         ablation's (Welch's t interval). They say whether these trained policies differ, not \
+        "Each test claim that compares rates, mean forces or mean steps has its 95 % \
+         confidence intervals beside it, over the evaluation trials of the checkpoints (pooled \
+         over seeds): LAC's success rate (Wilson's score interval), LAC's rate minus an \
+         ablation's in percentage points (Newcombe's hybrid score interval), and differences of \
+         mean max force (over all trials) or mean assembly steps (over the successful ones) \
+         (Welch's t interval): LAC's minus an ablation's, fixed impedance's minus the other \
+         two's (\"vs\"), or with large damping minus small. They say whether these trained policies differ, not \
          whether a new training seed would: seed-to-seed variation is not in them. \
          \"resolved: holds\" means every interval lies on the claim's side, \"resolved: does \
          not hold\" that one lies on the other; each interval is at 95 %, not corrected for \
@@ -1989,6 +2248,123 @@ mod tests {
         {
             assert!(matches!(c.verdict, Verdict::Untested(_)), "{c:?}");
         }
+    }
+
+    #[test]
+    fn the_speed_force_and_damping_orderings_follow_the_numbers() {
+        let cfg = config();
+        // Per material (kl_bl, kl_bs, ks_bl, ks_bs): max force and steps.
+        let family = |hole: Summary, forces: [f64; 4], steps: [f64; 4]| {
+            let mut v = vec![("hole-error".to_owned(), hole)];
+            v.extend(cfg.sim.materials.iter().enumerate().map(|(i, m)| {
+                (
+                    format!("material:{}", m.name),
+                    summary(20, forces[i], steps[i]),
+                )
+            }));
+            v
+        };
+        let results = |lac: Summary, fixed: Summary, nolstm: Summary, fixed_kl_bl: f64| {
+            vec![
+                algorithm(
+                    "LAC",
+                    &[1.0],
+                    &family(lac, [13.0, 5.0, 14.0, 3.0], [124.0, 128.0, 127.0, 123.0]),
+                ),
+                algorithm(
+                    "LAC w/ fixed Imp",
+                    &[1.0],
+                    &family(
+                        fixed,
+                        [fixed_kl_bl, 22.0, 14.0, 9.0],
+                        [200.0, 200.0, 201.0, 127.0],
+                    ),
+                ),
+                algorithm(
+                    "LAC w/o LSTM",
+                    &[1.0],
+                    &family(nolstm, [14.0, 7.0, 15.0, 8.0], [142.0, 138.0, 147.0, 130.0]),
+                ),
+            ]
+        };
+        // The paper's reading: fixed impedance worst on both, w/o LSTM faster but harder.
+        let paper = results(
+            summary(18, 15.0, 60.0),
+            summary(13, 25.0, 80.0),
+            summary(14, 20.0, 55.0),
+            27.0,
+        );
+        let claims = claims(&paper, &cfg);
+        let fixed = find(&claims, "LAC w/ fixed Imp has the largest");
+        assert_eq!(fixed.verdict, Verdict::Holds);
+        assert!(
+            fixed
+                .ours
+                .contains("15.0 / 25.0 / 20.0; steps: 60.0 / 80.0 / 55.0")
+        );
+        assert_eq!(fixed.evidence.0.len(), 4, "force and steps against both");
+        assert_eq!(resolution(&fixed.evidence.0), Some(Resolution::Holds));
+        assert_eq!(find(&claims, "LAC better balances").verdict, Verdict::Holds);
+        let fewest = find(&claims, "LAC needs the fewest");
+        assert_eq!(fewest.verdict, Verdict::Holds);
+        assert_eq!(fewest.evidence.0.len(), 8);
+        assert_eq!(resolution(&fewest.evidence.0), Some(Resolution::Holds));
+        let damping = find(&claims, "All three algorithms press harder");
+        assert_eq!(damping.verdict, Verdict::Holds);
+        assert_eq!(damping.evidence.0.len(), 6, "3 algorithms x 2 stiffnesses");
+        assert!(
+            damping.ours.contains("LAC kl +8.0, ks +11.0"),
+            "{}",
+            damping.ours
+        );
+
+        // An ablation both gentler and faster breaks the balance; fixed impedance no longer
+        // the slowest breaks the other; fixed impedance gentler with large damping at kl
+        // breaks the damping ordering; a material LAC is slower in breaks the steps one.
+        let mut worse = results(
+            summary(18, 15.0, 60.0),
+            summary(13, 25.0, 50.0),
+            summary(14, 14.0, 55.0),
+            21.0,
+        );
+        worse[0].scenarios[1].pooled.steps_mean = Some(150.0);
+        let claims = super::claims(&worse, &cfg);
+        assert_eq!(
+            find(&claims, "LAC w/ fixed Imp has the largest").verdict,
+            Verdict::DoesNotHold
+        );
+        assert_eq!(
+            find(&claims, "LAC better balances").verdict,
+            Verdict::DoesNotHold
+        );
+        assert_eq!(
+            find(&claims, "LAC needs the fewest").verdict,
+            Verdict::DoesNotHold
+        );
+        assert_eq!(
+            find(&claims, "All three algorithms press harder").verdict,
+            Verdict::DoesNotHold
+        );
+
+        // An ablation that never succeeds did not complete: it is the slowest, and the
+        // intervals leave out the steps they cannot compare.
+        let mut none = results(
+            summary(18, 15.0, 60.0),
+            summary(0, 25.0, 80.0),
+            summary(14, 20.0, 55.0),
+            27.0,
+        );
+        none[1].scenarios[0].pooled.steps_mean = None;
+        none[1].scenarios[0].pooled.steps_std = None;
+        let claims = super::claims(&none, &cfg);
+        let fixed = find(&claims, "LAC w/ fixed Imp has the largest");
+        assert_eq!(fixed.verdict, Verdict::Holds);
+        assert_eq!(fixed.evidence.0.len(), 2, "the forces only");
+        assert!(
+            fixed.ours.contains("steps: 60.0 / - / 55.0"),
+            "{}",
+            fixed.ours
+        );
     }
 
     #[test]
