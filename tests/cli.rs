@@ -710,12 +710,12 @@ fn small_learner_config(scratch: &Scratch) -> PathBuf {
 }
 
 /// `lac --config CONFIG train --local` for `steps` into `out`, evaluating one episode every
-/// 100 steps; `--resume` if `resume`.
+/// 100 steps, then `extra`.
 fn train_local_args<'a>(
     config: &'a str,
     steps: &'a str,
     out: &'a str,
-    resume: bool,
+    extra: &[&'a str],
 ) -> Vec<&'a str> {
     let mut args = vec![
         "--config",
@@ -731,10 +731,13 @@ fn train_local_args<'a>(
         "--out",
         out,
     ];
-    if resume {
-        args.push("--resume");
-    }
+    args.extend_from_slice(extra);
     args
+}
+
+/// `--resume` if `resume`, as `train_local_args`' extra arguments.
+fn resume_flag(resume: bool) -> &'static [&'static str] {
+    if resume { &["--resume"] } else { &[] }
 }
 
 #[test]
@@ -745,7 +748,7 @@ fn train_local_learns_checkpoints_and_resumes() {
     let config = config.to_str().expect("utf-8 path");
     let out_s = out.to_str().expect("utf-8 path");
     let run = |config: &str, steps: &str, resume: bool| {
-        lac(&train_local_args(config, steps, out_s, resume))
+        lac(&train_local_args(config, steps, out_s, resume_flag(resume)))
     };
     let train = |config: &str, steps: &str, resume: bool| {
         let output = run(config, steps, resume);
@@ -884,7 +887,7 @@ fn a_run_under_a_config_that_extends_another_resumes_from_its_own_directory() {
         out.to_str().expect("utf-8 path"),
     );
     let train = |steps: &str, resume: bool| {
-        let output = lac(&train_local_args(config, steps, out_s, resume));
+        let output = lac(&train_local_args(config, steps, out_s, resume_flag(resume)));
         assert_eq!(output.status.code(), Some(0), "{}", stderr(&output));
         serde_json::from_str::<serde_json::Value>(&stdout(&output)).expect("one JSON summary")
     };
@@ -906,24 +909,8 @@ fn train_local_select_keeps_the_policy_that_validates_best() {
     let out = scratch.0.join("run");
     let config = config.to_str().expect("utf-8 path");
     let out_s = out.to_str().expect("utf-8 path");
-    let train_into = |out: &str, steps: &str, extra: &[&str]| {
-        let mut args = vec![
-            "--config",
-            config,
-            "train",
-            "--local",
-            "--steps",
-            steps,
-            "--eval-every",
-            "100",
-            "--eval-episodes",
-            "1",
-            "--out",
-            out,
-        ];
-        args.extend_from_slice(extra);
-        lac(&args)
-    };
+    let train_into =
+        |out: &str, steps: &str, extra: &[&str]| lac(&train_local_args(config, steps, out, extra));
     let train = |steps: &str, extra: &[&str]| train_into(out_s, steps, extra);
     let output = train("300", &["--select", "--select-from", "1.5"]);
     assert_eq!(output.status.code(), Some(1));

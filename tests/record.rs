@@ -212,8 +212,6 @@ fn pose(v: &Value, translation: &str, rotation: &str) -> Isometry3<f64> {
     )
 }
 
-/// Checks one recorded episode: counts, metadata, the frame tree against the arms' poses.
-/// Returns the steps.
 /// `lac replay --json` of `path`, which must exit 0 with the episode re-simulated the same;
 /// its summary.
 fn replayed_the_same(path: &Path) -> Value {
@@ -612,14 +610,7 @@ fn materials_record_one_file_each_and_a_damaged_file_is_a_clear_error() {
         check_episode(&dir.join(&file), 9, scenario, "scripted", 4);
     }
     let path = dir.join(&names[0]);
-    let out = replay(&path);
-    assert_eq!(
-        out.status.code(),
-        Some(0),
-        "{}{}",
-        text(&out.stdout),
-        text(&out.stderr)
-    );
+    replayed_the_same(&path);
 
     let bytes = std::fs::read(&path).expect("recording");
     let corrupted = scratch.path("corrupted.mcap");

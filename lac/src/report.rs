@@ -1427,32 +1427,26 @@ fn test_claims(results: &[AlgorithmResult], cfg: &Config, family: &Family, out: 
         v,
         evidence,
     );
-    let (ours, v, evidence) = match eval_missing(&family.names) {
-        Some(m) => (String::new(), Verdict::Untested(m), Vec::new()),
-        None => fewest_steps(&materials, &family.names, &|n, m| {
-            by(n).and_then(|a| a.scenario(m))
-        }),
-    };
-    push(
-        "V.B, Table III",
-        "LAC needs the fewest assembly steps in every material environment.",
-        ours,
-        v,
-        evidence,
-    );
-    let (ours, v, evidence) = match eval_missing(&family.names) {
-        Some(m) => (String::new(), Verdict::Untested(m), Vec::new()),
-        None => damping_raises_force(&materials, &family.names, &|n, m| {
-            by(n).and_then(|a| a.scenario(m))
-        }),
-    };
-    push(
-        "V.B, Table II",
-        "All three algorithms press harder in the large-damping environments than in the small-damping ones of the same stiffness.",
-        ours,
-        v,
-        evidence,
-    );
+    let lookup = |n: &str, m: &str| by(n).and_then(|a| a.scenario(m));
+    let orderings: [(&str, &str, MaterialOrdering); 2] = [
+        (
+            "V.B, Table III",
+            "LAC needs the fewest assembly steps in every material environment.",
+            fewest_steps,
+        ),
+        (
+            "V.B, Table II",
+            "All three algorithms press harder in the large-damping environments than in the small-damping ones of the same stiffness.",
+            damping_raises_force,
+        ),
+    ];
+    for (section, claim, check) in orderings {
+        let (ours, v, evidence) = match eval_missing(&family.names) {
+            Some(m) => (String::new(), Verdict::Untested(m), Vec::new()),
+            None => check(&materials, &family.names, &lookup),
+        };
+        push(section, claim, ours, v, evidence);
+    }
     let stiff: Vec<&String> = materials.iter().filter(|m| m.contains(":kl_")).collect();
     let (ours, v) = match (by(fixed_name).filter(|a| a.evaluated()), stiff.is_empty()) {
         (Some(a), false) => {
@@ -1497,6 +1491,11 @@ fn test_claims(results: &[AlgorithmResult], cfg: &Config, family: &Family, out: 
 
 /// A family's scenario summaries by algorithm and scenario name.
 type Lookup<'a> = dyn Fn(&str, &str) -> Option<&'a Summary> + 'a;
+
+/// A claim about the materials' ordering, checked on the config's materials and a family's
+/// names: our numbers, the verdict and the intervals.
+type MaterialOrdering =
+    for<'a> fn(&[String], &[&str; 3], &Lookup<'a>) -> (String, Verdict, Vec<Evidence>);
 
 /// Mean assembly steps for ordering: a summary without a success did not complete, which
 /// ranks behind any number of steps (as the paper's "None" in Table III).
