@@ -795,22 +795,14 @@ fn weights_latency(b: &Bench<'_>, policy: &Policy) -> Result<Latency> {
     })
 }
 
-/// A client session of the router at `b.endpoint`, from `lac-transport`'s checked config
-/// (multicast scouting and gossip off), except that it gives up after [`CONNECT_TIMEOUT_MS`]
-/// instead of retrying forever: the router is in this process and already listening.
+/// A client session of the router at `b.endpoint`, from `lac-transport`'s checked config,
+/// except that it gives up after [`CONNECT_TIMEOUT_MS`] instead of retrying forever: the router
+/// is in this process and already listening.
 fn open_client(b: &Bench<'_>) -> Result<Session> {
-    let mut config = lac_transport::resolve(&TransportConfig::client(&b.endpoint))?;
-    for (key, value) in [
-        ("connect/timeout_ms", CONNECT_TIMEOUT_MS.to_string()),
-        ("connect/exit_on_failure", "true".to_owned()),
-    ] {
-        config
-            .insert_json5(key, &value)
-            .map_err(|e| anyhow!("zenoh refuses `{key}` = {value}: {e}"))?;
-    }
-    lac_transport::zenoh::open(config)
-        .wait()
-        .map_err(|e| anyhow!("cannot open a client session of {}: {e}", b.endpoint))
+    Ok(lac_transport::open_client_within(
+        &b.endpoint,
+        Duration::from_millis(CONNECT_TIMEOUT_MS),
+    )?)
 }
 
 /// Closes `session`, naming it in the error.

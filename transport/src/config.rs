@@ -3,6 +3,7 @@
 use std::fmt;
 use std::net::{IpAddr, Ipv4Addr, TcpListener, ToSocketAddrs};
 use std::path::PathBuf;
+use std::time::Duration;
 
 use serde_json::Value;
 use zenoh::{Config, Session, Wait};
@@ -128,15 +129,41 @@ pub fn resolve(cfg: &TransportConfig) -> Result<Config, TransportError> {
 /// retrying connect it waits as long as that takes (run it on its own thread to bound the
 /// wait), and it reconnects by itself whenever the router goes away and comes back.
 pub fn open(cfg: &TransportConfig) -> Result<Session, TransportError> {
+    open_resolved(cfg.role, resolve_checked(cfg)?)
+}
+
+/// Opens a client session of the router at `connect` (e.g. `tcp/127.0.0.1:7447`) that gives up
+/// after `timeout` instead of retrying forever, with every other setting [`resolve`] makes.
+///
+/// For a caller whose router is already listening (a benchmark's, in its own process): there
+/// a connect that never returns would hide a fault instead of reporting it.
+///
+/// # Errors
+/// [`TransportError::Open`] when no router answered within `timeout`; the config errors of
+/// [`resolve`].
+pub fn open_client_within(connect: &str, timeout: Duration) -> Result<Session, TransportError> {
+    let cfg = TransportConfig::client(connect);
+    let mut resolved = resolve_checked(&cfg)?;
+    let ms = u64::try_from(timeout.as_millis()).unwrap_or(u64::MAX);
+    set(&mut resolved.config, "connect/timeout_ms", &Value::from(ms))?;
+    set(
+        &mut resolved.config,
+        "connect/exit_on_failure",
+        &Value::Bool(true),
+    )?;
+    open_resolved(cfg.role, resolved)
+}
+
+fn open_resolved(role: Role, resolved: Resolved) -> Result<Session, TransportError> {
     let Resolved {
         config,
         listen,
         connect,
-    } = resolve_checked(cfg)?;
+    } = resolved;
     zenoh::open(config)
         .wait()
         .map_err(|err| TransportError::Open {
-            role: cfg.role,
+            role,
             listen,
             connect,
             message: err.to_string(),

@@ -1,6 +1,7 @@
 //! The one place LAC processes open Zenoh sessions, and the few messaging patterns they use.
 //!
-//! Every session comes from [`open`], which starts from a Zenoh config file (or an empty config),
+//! Every session comes from [`open`] (or [`open_client_within`], a client that gives up after a
+//! timeout), which starts from a Zenoh config file (or an empty config),
 //! applies the process's [`Role`] and endpoints, and keeps the network to what was named: it
 //! forces multicast scouting and gossip off and refuses a config that turns multicast scouting
 //! on or listens on an all-interfaces address. The session is a plain [`zenoh::Session`]; the
@@ -60,7 +61,9 @@ mod latest;
 mod presence;
 mod pubsub;
 
-pub use config::{LOCAL_JSON5, Role, TransportConfig, free_loopback_port, open, resolve};
+pub use config::{
+    LOCAL_JSON5, Role, TransportConfig, free_loopback_port, open, open_client_within, resolve,
+};
 pub use error::TransportError;
 pub use latest::{Latest, fetch_latest};
 pub use presence::{Presence, PresenceEvent, declare_alive};

@@ -416,7 +416,8 @@ fn shape(field: &'static str, found: usize, expected: usize) -> Result<(), Decod
 /// Its `Debug` shows the hash and the sizes, not the bytes.
 #[derive(Serialize, Deserialize, Clone, PartialEq)]
 pub struct Weights {
-    /// The version of this policy: one more for each set of weights the learner publishes.
+    /// The version of this policy: the learner's update count when it published them, which
+    /// only grows, across restarts too.
     pub policy_version: u64,
     /// The learner's gradient updates when the weights were taken.
     pub updates: u64,
@@ -789,7 +790,7 @@ pub enum BridgeMode {
     Armed,
     /// `"held"`: a protective hold, the last safe targets repeated.
     Held,
-    /// `"stopped"`: nothing commanded; the controllers' watchdogs pause their programs.
+    /// `"stopped"`: nothing commanded; the controllers' watchdogs stop their programs.
     Stopped,
 }
 

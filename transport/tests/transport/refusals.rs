@@ -1,11 +1,15 @@
 //! What `resolve` and `open` refuse: multicast scouting, gossip, all-interfaces listeners, a
-//! port already taken.
+//! port already taken, and a bounded client's router that is not there.
 
 use std::path::PathBuf;
+use std::time::{Duration, Instant};
 
-use lac_transport::{Role, TransportConfig, TransportError, open, resolve};
+use lac_transport::zenoh::Wait;
+use lac_transport::{
+    Role, TransportConfig, TransportError, free_loopback_port, open, open_client_within, resolve,
+};
 
-use crate::common::router;
+use crate::common::{loopback, router};
 
 /// A config file with `text` in a fresh temporary directory, removed when dropped.
 pub struct TempFile {
@@ -160,4 +164,25 @@ fn an_invalid_key_expression_is_an_error_naming_it() {
             other.map(|_| ())
         ),
     }
+}
+
+#[test]
+fn a_bounded_client_gives_up_on_a_missing_router_and_reaches_a_present_one() {
+    let nobody = loopback(free_loopback_port());
+    let start = Instant::now();
+    match open_client_within(&nobody, Duration::from_millis(300)) {
+        Err(err @ TransportError::Open { .. }) => {
+            let text = err.to_string();
+            assert!(text.contains(&nobody), "{text}");
+        }
+        Err(other) => panic!("expected an open error, got {other}"),
+        Ok(_) => panic!("a client reached a router on {nobody}, where none was opened"),
+    }
+    let waited = start.elapsed();
+    assert!(waited < Duration::from_secs(5), "gave up after {waited:?}");
+
+    let (router, endpoint) = router();
+    let client = open_client_within(&endpoint, Duration::from_secs(5)).expect("reaches it");
+    let routers: Vec<_> = client.info().routers_zid().wait().collect();
+    assert_eq!(routers, vec![router.zid()], "the client's router");
 }
