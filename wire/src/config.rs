@@ -1539,6 +1539,27 @@ mod tests {
                 &train_axial.controller
             )
         );
+        // The fast search runs the train-axial policies with the spiral twice as fast, under
+        // their run (so the bridge follows their learner's weights), and differs nowhere else.
+        let fast = load_named("lac-bridge-corners-fast-search.toml");
+        assert_eq!(
+            fast.controller.search_speed,
+            2.0 * train_axial.controller.search_speed
+        );
+        let trained_speed = ControllerConfig {
+            search_speed: train_axial.controller.search_speed,
+            ..fast.controller.clone()
+        };
+        assert_eq!(
+            (&trained_speed, &fast.task, &fast.sim, &fast.sac, &fast.run),
+            (
+                &train_axial.controller,
+                &train_axial.task,
+                &train_axial.sim,
+                &train_axial.sac,
+                &train_axial.run
+            )
+        );
         assert_eq!(lac.controller.search_residual, SearchResidualMode::Full);
         for c in [
             &search_hole,
