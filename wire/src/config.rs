@@ -1560,6 +1560,48 @@ mod tests {
                 &train_axial.run
             )
         );
+        // The force-weighted recipe is the train-axial one with the fast spiral and a heavier,
+        // wider force term, under its own run; its two ablations differ from it only where
+        // their names say.
+        let force = load_named("lac-bridge-force.toml");
+        assert_eq!(force.controller, fast.controller);
+        assert!(force.task.contact_weight >= 10.0 * train_axial.task.contact_weight);
+        assert!(force.task.force_scale > train_axial.task.force_scale);
+        let priced_alike = TaskConfig {
+            contact_weight: train_axial.task.contact_weight,
+            force_scale: train_axial.task.force_scale,
+            ..force.task.clone()
+        };
+        assert_eq!(
+            (&priced_alike, &force.sim, &force.sac),
+            (&train_axial.task, &train_axial.sim, &train_axial.sac)
+        );
+        let force_fixed = load_named("lac-bridge-force-fixed-imp.toml");
+        assert_eq!(
+            force_fixed.controller,
+            ControllerConfig {
+                outer_impedance: OuterImpedanceMode::Fixed,
+                ..force.controller.clone()
+            }
+        );
+        let force_no_lstm = load_named("lac-bridge-force-no-lstm.toml");
+        assert_eq!(force_no_lstm.sac.encoder, EncoderKind::Last);
+        for c in [&force_fixed, &force_no_lstm] {
+            assert_eq!((&c.task, &c.sim), (&force.task, &force.sim));
+        }
+        assert_eq!(force_no_lstm.controller, force.controller);
+        assert_eq!(force_fixed.sac, force.sac);
+        let names = [
+            &force.run.name,
+            &force_fixed.run.name,
+            &force_no_lstm.run.name,
+            &train_axial.run.name,
+        ];
+        for (i, a) in names.iter().enumerate() {
+            for b in &names[i + 1..] {
+                assert_ne!(a, b);
+            }
+        }
         assert_eq!(lac.controller.search_residual, SearchResidualMode::Full);
         for c in [
             &search_hole,
