@@ -303,7 +303,10 @@ fn report_evaluates_the_runs_it_finds_and_says_what_is_missing() {
             "LAC, corners recipe",
             "LAC, corners recipe trained with the axial search",
             "LAC w/ fixed Imp, corners recipe trained with the axial search",
-            "LAC w/o LSTM, corners recipe trained with the axial search"
+            "LAC w/o LSTM, corners recipe trained with the axial search",
+            "LAC, force-priced recipe",
+            "LAC w/ fixed Imp, force-priced recipe",
+            "LAC w/o LSTM, force-priced recipe"
         ],
         "the paper's five, in its order, then what goes beyond it"
     );

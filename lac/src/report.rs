@@ -21,9 +21,11 @@
 //! (`lac-bridge-axial*.toml`), and LAC alone under that recipe with half of its training mounts
 //! at the materials' corners (`lac-bridge-corners.toml`, evaluated with
 //! `lac-bridge-corners-axial.toml`); and that corners recipe trained with the axial search it is
-//! tested with, LAC and its two ablations (`lac-bridge-corners-train-axial*.toml`). The paper's
-//! test claims (nominal, V.B) are checked on the paper's recipe, the project's and the corners
-//! recipe trained with the axial search, each LAC against its own ablations.
+//! tested with, LAC and its two ablations (`lac-bridge-corners-train-axial*.toml`); and that
+//! recipe with a spiral twice as fast and contact force priced at ten times the paper's weight,
+//! LAC and its two ablations (`lac-bridge-force*.toml`). The paper's test claims (nominal, V.B)
+//! are checked on the paper's recipe, the project's, the corners recipe trained with the axial
+//! search and the force-priced recipe, each LAC against its own ablations.
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -56,7 +58,7 @@ const ALGORITHMS: [(&str, &str); 5] = [
 /// training claims; the third field names the config whose runs (`run.name`) a variant
 /// evaluates instead of its own (the search is a planner change: it runs LAC's checkpoints; the
 /// axial search is one too, and runs the checkpoints trained across the materials).
-const BEYOND: [(&str, &str, Option<&str>); 9] = [
+const BEYOND: [(&str, &str, Option<&str>); 12] = [
     ("LAC trained with hole errors", "lac-hole-error.toml", None),
     (
         "LAC with the planner's search",
@@ -98,6 +100,9 @@ const BEYOND: [(&str, &str, Option<&str>); 9] = [
         "lac-bridge-corners-train-axial-no-lstm.toml",
         None,
     ),
+    (FORCE[0], "lac-bridge-force.toml", None),
+    (FORCE[1], "lac-bridge-force-fixed-imp.toml", None),
+    (FORCE[2], "lac-bridge-force-no-lstm.toml", None),
 ];
 
 /// LAC under the project's recipe with half of the training mounts at the materials' corners,
@@ -111,6 +116,15 @@ const AXIAL_CORNERS: [&str; 3] = [
     "LAC, corners recipe trained with the axial search",
     "LAC w/ fixed Imp, corners recipe trained with the axial search",
     "LAC w/o LSTM, corners recipe trained with the axial search",
+];
+
+/// LAC, LAC w/ fixed Imp and LAC w/o LSTM under the corners recipe trained with the axial
+/// search, with the spiral at 20 mm/s and contact force priced at ten times the paper's weight
+/// (`lac-bridge-force*.toml`), by their report names.
+const FORCE: [&str; 3] = [
+    "LAC, force-priced recipe",
+    "LAC w/ fixed Imp, force-priced recipe",
+    "LAC w/o LSTM, force-priced recipe",
 ];
 
 /// LAC, LAC w/ fixed Imp and LAC w/o LSTM under the project's recipe, by their report names.
@@ -132,11 +146,11 @@ struct Family {
 /// The algorithms the paper tests for generalisation (V.B): LAC and its two ablations.
 const GENERALISATION: [&str; 3] = ["LAC", "LAC w/ fixed Imp", "LAC w/o LSTM"];
 
-/// The paper's tests are checked three times: on the paper's recipe; on the project's (trained
+/// The paper's tests are checked four times: on the paper's recipe; on the project's (trained
 /// across the materials with the wrists' F_env, hole errors and the spiral search, evaluated
-/// with the axial search); and on the corners recipe trained with the axial search. In each all
-/// three are trained and evaluated the same way.
-const FAMILIES: [Family; 3] = [
+/// with the axial search); on the corners recipe trained with the axial search; and on that
+/// recipe with force priced. In each all three are trained and evaluated the same way.
+const FAMILIES: [Family; 4] = [
     Family {
         names: GENERALISATION,
         recipe: None,
@@ -148,6 +162,10 @@ const FAMILIES: [Family; 3] = [
     Family {
         names: AXIAL_CORNERS,
         recipe: Some("corners recipe trained with the axial search"),
+    },
+    Family {
+        names: FORCE,
+        recipe: Some("force-priced recipe"),
     },
 ];
 
@@ -571,9 +589,12 @@ fn write_figures(
         .collect();
     // The project's recipes get figures of their own: one chart of fourteen bands would reuse
     // colours. 0: the paper's recipe and the variants beside it, 1: the project's recipe and
-    // the corners recipe, 2: the corners recipe trained with the axial search.
+    // the corners recipe, 2: the corners recipe trained with the axial search, 3: that recipe
+    // with force priced.
     let figure_of = |a: &AlgorithmResult| {
-        if AXIAL_CORNERS.contains(&a.name) {
+        if FORCE.contains(&a.name) {
+            3
+        } else if AXIAL_CORNERS.contains(&a.name) {
             2
         } else if FAMILIES[1].names.contains(&a.name) || a.name == CORNERS {
             1
@@ -607,6 +628,13 @@ fn write_figures(
             2,
             "corners-training-success",
             "Corners recipe, axial search in training: evaluation success (mean ± std over seeds)",
+            "evaluation success (%)",
+            true,
+        ),
+        (
+            3,
+            "force-training-success",
+            "Force-priced recipe: evaluation success during training (mean ± std over seeds)",
             "evaluation success (%)",
             true,
         ),
@@ -1890,6 +1918,20 @@ fn markdown(c: &Page<'_>) -> String {
              ![corners training success](figures/corners-training-success.png)\n"
         );
     }
+    if FORCE.iter().any(|n| drawn(n)) {
+        let _ = writeln!(
+            m,
+            "The force-priced recipe (not in the paper): the corners recipe trained with the \
+             axial search, with the spiral at 20 mm/s and a reward that prices contact force at \
+             ten times the paper's weight, 0.5 x tanh(F/20 N) a step (`lac-bridge-force*.toml`, \
+             each its own test config). Under the paper's weight the force term costs under 5 \
+             an episode against a success worth 100-200, so no policy gains by pressing less; \
+             here it does, and the question is whether varying the impedance lets LAC press less \
+             than its ablations. The paper's test claims are checked on it too, each row marked \
+             \"force-priced recipe\".\n\n\
+             ![force training success](figures/force-training-success.png)\n"
+        );
+    }
 
     let _ = writeln!(m, "## Nominal test (paper V.A, Figs. 7 and 8)\n");
     let _ = writeln!(
@@ -2482,14 +2524,19 @@ mod tests {
             evaluated(recipe_fixed, 17, 25.0),
             evaluated(recipe_nolstm, 16, 30.0),
         ];
-        // The corners recipe's LAC passes too, but one of its ablations presses less.
+        // The corners recipe's LAC passes too, but one of its ablations presses less; the
+        // force-priced recipe's LAC presses least but fails as often as its fixed impedance.
         let [corners_lac, corners_fixed, corners_nolstm] = FAMILIES[2].names;
+        let [force_lac, force_fixed, force_nolstm] = FAMILIES[3].names;
         let results: Vec<AlgorithmResult> = results
             .into_iter()
             .chain([
                 evaluated(corners_lac, 19, 30.0),
                 evaluated(corners_fixed, 18, 25.0),
                 evaluated(corners_nolstm, 15, 35.0),
+                evaluated(force_lac, 18, 10.0),
+                evaluated(force_fixed, 18, 25.0),
+                evaluated(force_nolstm, 16, 20.0),
             ])
             .collect();
         let claims = claims(&results, &cfg);
@@ -2512,6 +2559,10 @@ mod tests {
         assert_eq!(of(corners, "LAC succeeds in at least 18"), Verdict::Holds);
         assert_eq!(of(corners, "LAC succeeds most often"), Verdict::Holds);
         assert_eq!(of(corners, "LAC's maximum contact"), Verdict::DoesNotHold);
+        let force = FAMILIES[3].recipe;
+        assert_eq!(of(force, "LAC succeeds in at least 18"), Verdict::Holds);
+        assert_eq!(of(force, "LAC succeeds most often"), Verdict::DoesNotHold);
+        assert_eq!(of(force, "LAC's maximum contact"), Verdict::Holds);
         // The training claims are the paper's five algorithms' alone.
         assert!(
             claims
