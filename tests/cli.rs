@@ -475,6 +475,12 @@ fn report_evaluates_the_runs_it_finds_and_says_what_is_missing() {
         serde_json::json!(["0123456789abcdef0123456789abcdef01234567"]),
         "the kept run still says what trained it"
     );
+    let kept = |dir: &Path| std::fs::read(dir.join("runs/lac/seed-1/selected.safetensors"));
+    assert_eq!(
+        kept(&again).expect("kept again"),
+        kept(&out).expect("kept"),
+        "a kept policy file is copied byte for byte, not written out again"
+    );
     for figure in [
         "training-return",
         "training-success",

@@ -532,8 +532,17 @@ fn keep_runs(dir: &Path, results: &[AlgorithmResult]) -> Result<Option<PathBuf>>
                 } else {
                     to.join("policy.safetensors")
                 };
-                std::fs::write(&into, policy.to_safetensors()?)
-                    .with_context(|| format!("cannot write {}", into.display()))?;
+                // A policy file already (a selected one, or one an earlier report kept) is
+                // copied as it is: writing it out again would reorder its metadata (a hash map
+                // in the safetensors crate) and change its bytes on every report.
+                if checkpoint.file_name() == into.file_name() {
+                    std::fs::copy(checkpoint, &into).with_context(|| {
+                        format!("cannot copy {} to {}", checkpoint.display(), into.display())
+                    })?;
+                } else {
+                    std::fs::write(&into, policy.to_safetensors()?)
+                        .with_context(|| format!("cannot write {}", into.display()))?;
+                }
             }
             wrote = true;
         }
