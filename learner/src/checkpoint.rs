@@ -2,7 +2,8 @@
 //! them, and everything else (step counts, α, the generator's state, the update counter, the
 //! architecture) in the file's string metadata. Files are written to a temporary name and
 //! renamed, so a crash never leaves a half-written checkpoint in place of a good one, and weights
-//! holding NaN or infinity are never written.
+//! holding NaN or infinity are never written. The header is written here, its entries in key
+//! order, so the same contents always give the same bytes.
 //!
 //! Tensor names: `actor.*`, `critic1.*`, `critic2.*`, `critic1_target.*`, `critic2_target.*`,
 //! `actor_target.*` (TD3), `log_alpha`; Adam's moments as `optim.{actor,critic}.exp_avg.<name>`
@@ -10,12 +11,12 @@
 //! In PyTorch: `actor.load_state_dict({k[6:]: v for k, v in load_file(p).items() if
 //! k.startswith("actor.")})`.
 
-use std::borrow::Cow;
 use std::collections::{BTreeMap, HashMap};
+use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use controller::task::Spaces;
-use safetensors::{Dtype, SafeTensors, View};
+use safetensors::{Dtype, SafeTensors};
 
 use crate::config::{Algorithm, EncoderKind, LearnerParams};
 use crate::error::CheckpointError;
@@ -32,7 +33,7 @@ pub const POLICY_FORMAT: &str = "lac-policy/1";
 /// The `format` metadata entry of replay files.
 pub const REPLAY_FORMAT: &str = "lac-replay/1";
 
-/// An owned f32 tensor as safetensors wants it.
+/// An owned f32 tensor: its shape and its values as little-endian bytes.
 struct F32Tensor {
     shape: Vec<usize>,
     bytes: Vec<u8>,
@@ -47,19 +48,48 @@ impl F32Tensor {
     }
 }
 
-impl View for F32Tensor {
-    fn dtype(&self) -> Dtype {
-        Dtype::F32
+/// The safetensors header of `tensors` (sorted by name, as the format's crate lays out tensors
+/// of one dtype) and `meta`, padded with spaces to a multiple of 8 bytes.
+///
+/// Written here rather than by `safetensors::serialize`, which takes the metadata as a std
+/// `HashMap` and so orders it differently in every process: with the entries in key order, the
+/// same weights and metadata always give the same bytes (a policy's hash, a kept file's diff).
+fn header(tensors: &mut [(String, F32Tensor)], meta: &BTreeMap<String, String>) -> Vec<u8> {
+    tensors.sort_by(|(a, _), (b, _)| a.cmp(b));
+    let mut json = serde_json::Map::new();
+    json.insert("__metadata__".into(), serde_json::json!(meta));
+    let mut offset = 0;
+    for (name, tensor) in tensors.iter() {
+        let end = offset + tensor.bytes.len();
+        json.insert(
+            name.clone(),
+            serde_json::json!({
+                "dtype": "F32",
+                "shape": tensor.shape,
+                "data_offsets": [offset, end],
+            }),
+        );
+        offset = end;
     }
-    fn shape(&self) -> &[usize] {
-        &self.shape
+    let mut bytes = serde_json::Value::Object(json).to_string().into_bytes();
+    bytes.resize(bytes.len().next_multiple_of(8), b' ');
+    bytes
+}
+
+/// `tensors` and `meta` as a safetensors file to `out`: the header's length (8 bytes, little
+/// endian), the header, the tensors' data in the header's order.
+fn encode(
+    mut tensors: Vec<(String, F32Tensor)>,
+    meta: &BTreeMap<String, String>,
+    out: &mut impl Write,
+) -> std::io::Result<()> {
+    let header = header(&mut tensors, meta);
+    out.write_all(&(header.len() as u64).to_le_bytes())?;
+    out.write_all(&header)?;
+    for (_, tensor) in &tensors {
+        out.write_all(&tensor.bytes)?;
     }
-    fn data(&self) -> Cow<'_, [u8]> {
-        Cow::Borrowed(&self.bytes)
-    }
-    fn data_len(&self) -> usize {
-        self.bytes.len()
-    }
+    out.flush()
 }
 
 /// Writes `tensors` and `meta` to `path` through a temporary file and a rename.
@@ -71,17 +101,13 @@ fn write(
     let mut tmp = path.as_os_str().to_owned();
     tmp.push(".tmp");
     let tmp = PathBuf::from(tmp);
-    let meta: HashMap<String, String> = meta.into_iter().collect();
-    safetensors::serialize_to_file(tensors, Some(meta), &tmp).map_err(|source| {
-        CheckpointError::Safetensors {
-            path: path.to_owned(),
-            source,
-        }
-    })?;
-    std::fs::rename(&tmp, path).map_err(|source| CheckpointError::Io {
+    let io_err = |source| CheckpointError::Io {
         path: path.to_owned(),
         source,
-    })
+    };
+    let file = std::fs::File::create(&tmp).map_err(io_err)?;
+    encode(tensors, &meta, &mut std::io::BufWriter::new(file)).map_err(io_err)?;
+    std::fs::rename(&tmp, path).map_err(io_err)
 }
 
 /// A read checkpoint file: its bytes and parsed header, to look tensors and metadata up in.
@@ -442,12 +468,14 @@ pub(crate) fn policy_bytes(
     }
     let mut tensors = Vec::new();
     store_tensors(store, &mut tensors);
-    let mut meta: HashMap<String, String> = arch.clone().into_iter().collect();
+    let mut meta = arch.clone();
     meta.insert("format".into(), POLICY_FORMAT.into());
-    safetensors::serialize(tensors, Some(meta)).map_err(|source| CheckpointError::Safetensors {
+    let mut bytes = Vec::new();
+    encode(tensors, &meta, &mut bytes).map_err(|source| CheckpointError::Io {
         path: PathBuf::from("<policy>"),
         source,
-    })
+    })?;
+    Ok(bytes)
 }
 
 /// Builds the actor a checkpoint or policy file describes and reads its weights.

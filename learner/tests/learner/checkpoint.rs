@@ -1,5 +1,6 @@
 //! Checkpoints: an exact round trip, exact resumption (N updates, save, load, M more equals N+M
-//! straight through), refusal of mismatched networks, and the policy read from a file.
+//! straight through), refusal of mismatched networks, the policy read from a file, and files
+//! that are byte-reproducible and what the safetensors crate itself would write.
 
 use learner::bench::random_replay;
 use learner::{
@@ -233,5 +234,56 @@ fn a_policy_travels_as_bytes_and_bad_bytes_are_refused() {
     std::fs::write(&file, &nan).unwrap();
     let err = Policy::load(&file).unwrap_err();
     assert!(err.to_string().contains("not finite"), "{err}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// `bytes` parsed by the safetensors crate and written again by it: the header as JSON and the
+/// data section, to compare with a file this crate wrote.
+fn rewritten_by_safetensors(bytes: &[u8]) -> (serde_json::Value, Vec<u8>) {
+    let (_, header) = safetensors::SafeTensors::read_metadata(bytes).unwrap();
+    let file = safetensors::SafeTensors::deserialize(bytes).unwrap();
+    let again = safetensors::serialize(file.tensors(), header.metadata().clone()).unwrap();
+    split(&again)
+}
+
+/// A safetensors file's header as JSON and its data section.
+fn split(bytes: &[u8]) -> (serde_json::Value, Vec<u8>) {
+    let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+    let header = serde_json::from_slice(&bytes[8..8 + n]).unwrap();
+    (header, bytes[8 + n..].to_vec())
+}
+
+#[test]
+fn the_same_weights_give_the_same_bytes_as_the_safetensors_crate_lays_them_out() {
+    let params = small_params();
+    let mut learner = Learner::new(&params, SPACES, 4).unwrap();
+    run(&mut learner, 2, 5);
+    // Policies: two conversions of one learner, byte for byte (the safetensors crate's own
+    // writer orders the metadata by a fresh hash map each time).
+    let bytes = Policy::from_learner(&learner).to_safetensors().unwrap();
+    let again = Policy::from_learner(&learner).to_safetensors().unwrap();
+    assert!(bytes == again, "two conversions of one learner differ");
+    assert_eq!(split(&bytes), rewritten_by_safetensors(&bytes));
+    let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+    assert_eq!(n % 8, 0, "the header is padded to 8 bytes");
+    assert!(bytes[8..].starts_with(b"{\"__metadata__\":{"));
+    // Learner checkpoints and replay files, saved twice.
+    let dir = temp_dir("reproducible");
+    let extra = BTreeMap::from([("run".to_owned(), "r".to_owned())]);
+    let replay = random_replay(SPACES, 16, 2);
+    for name in ["a", "b"] {
+        learner
+            .save(&dir.join(format!("learner-{name}.safetensors")), &extra)
+            .unwrap();
+        replay
+            .save(&dir.join(format!("replay-{name}.safetensors")))
+            .unwrap();
+    }
+    for kind in ["learner", "replay"] {
+        let a = std::fs::read(dir.join(format!("{kind}-a.safetensors"))).unwrap();
+        let b = std::fs::read(dir.join(format!("{kind}-b.safetensors"))).unwrap();
+        assert!(a == b, "{kind}: two saves differ");
+        assert_eq!(split(&a), rewritten_by_safetensors(&a), "{kind}");
+    }
     std::fs::remove_dir_all(&dir).unwrap();
 }
