@@ -51,13 +51,17 @@
 //! (3.6-3.9× PyTorch 2.16 in the same runs) and 115-164 at 10 (2.8-4.1×, at least 3.2× in 9 of
 //! 10 runs), the products at 43-58 % of that peak;
 //! 250 updates/s at 10 steps would need 93 % of the peak for the whole update there, so
-//! `lac bench learner` prints the roofline beside the rate. The MLPs keep their activations
+//! `lac bench learner` prints the roofline beside the rate. On one core of an AMD EPYC with
+//! AVX-512 (FMA peak 204-220 GFLOP/s measured), 315-360 updates/s at 10 steps over 3 runs of
+//! 5-7 rounds (5.4-5.5× PyTorch 2.16 in the same runs, 57-68 updates/s; the products at
+//! 54-59 % of the peak) and 259 at 25 steps (5.2×). The MLPs keep their activations
 //! feature-major (see [`layers::Mlp`]), which spared `gemm` packing every weight matrix on every
 //! forward (+5 %). With a 10-step history about 53 % of an update is `gemm`'s kernel (at
 //! 140-180 GFLOP/s on the Xeon, 80-88 on the EPYC), 20 % the LSTM (8 forward and 3 backward
 //! passes), 7 % packing, 4 % Adam.
 //! With [`LearnerParams::threads`] ≥ 2 the two critics run side by side: no gain at batch 128
-//! on the shared two-core Xeon, 1.0-1.2× on the EPYC, 1.3× at batch 512.
+//! on the shared two-core Xeon, 1.0-1.2× on the AVX2 EPYC, 1.3× at batch 512; 477 updates/s
+//! at 10 steps on the AVX-512 EPYC (about 1.4× its one-thread runs).
 //!
 //! # Example
 //!
