@@ -107,7 +107,7 @@ pub fn load(path: &Path) -> Result<Config, ConfigError> {
     {
         return from_str(&text, &origin);
     }
-    let table = load_table(path, 0)?;
+    let table = load_table(path, &mut Vec::new())?;
     from_str(&table.to_string(), &origin)
 }
 
@@ -115,17 +115,19 @@ pub fn load(path: &Path) -> Result<Config, ConfigError> {
 /// as [`load`] does (what a recording keeps so that a replay needs no other file). Not
 /// validated: [`from_str`] on the text is.
 pub fn resolved_text(path: &Path) -> Result<String, ConfigError> {
-    Ok(load_table(path, 0)?.to_string())
+    Ok(load_table(path, &mut Vec::new())?.to_string())
 }
 
-/// The file at `path` as a TOML table with its `extends` chain resolved.
-fn load_table(path: &Path, depth: usize) -> Result<toml::Table, ConfigError> {
-    const MAX_DEPTH: usize = 8;
+/// The file at `path` as a TOML table with its `extends` chain resolved; `chain` holds the
+/// files (canonical paths) that extend it, to stop a cycle by naming it. A chain may be as long
+/// as it likes otherwise.
+fn load_table(path: &Path, chain: &mut Vec<PathBuf>) -> Result<toml::Table, ConfigError> {
     let origin = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+    let io_err = |source| ConfigError::Io {
         path: path.to_owned(),
         source,
-    })?;
+    };
+    let text = std::fs::read_to_string(path).map_err(io_err)?;
     let mut table: toml::Table =
         text.parse()
             .map_err(|err: toml::de::Error| ConfigError::Parse {
@@ -143,15 +145,23 @@ fn load_table(path: &Path, depth: usize) -> Result<toml::Table, ConfigError> {
     let base = base
         .as_str()
         .ok_or_else(|| invalid("must be a file name, e.g. \"lac.toml\"".to_owned()))?;
-    if depth >= MAX_DEPTH {
+    let base_path = path.parent().unwrap_or(Path::new(".")).join(base);
+    chain.push(std::fs::canonicalize(path).map_err(io_err)?);
+    if let Ok(canonical) = std::fs::canonicalize(&base_path)
+        && let Some(first) = chain.iter().position(|p| *p == canonical)
+    {
+        let names: Vec<String> = chain[first..]
+            .iter()
+            .chain([&canonical])
+            .map(|p| p.display().to_string())
+            .collect();
         return Err(invalid(format!(
-            "= {base:?}: more than {MAX_DEPTH} files extend one another (a cycle?)"
+            "= {base:?} closes a cycle: {}",
+            names.join(" extends ")
         )));
     }
-    let mut merged = load_table(
-        &path.parent().unwrap_or(Path::new(".")).join(base),
-        depth + 1,
-    )?;
+    let mut merged = load_table(&base_path, chain)?;
+    chain.pop();
     merge(&mut merged, table);
     Ok(merged)
 }
@@ -1662,6 +1672,28 @@ mod tests {
         std::fs::write(dir.join("loop.toml"), "extends = \"loop.toml\"\n").expect("write");
         let err = load(&dir.join("loop.toml")).unwrap_err().to_string();
         assert!(err.contains("`extends`") && err.contains("cycle"), "{err}");
+        // A longer cycle names every file in it, and only those.
+        std::fs::write(dir.join("entry.toml"), "extends = \"ping.toml\"\n").expect("write");
+        std::fs::write(dir.join("ping.toml"), "extends = \"pong.toml\"\n").expect("write");
+        std::fs::write(dir.join("pong.toml"), "extends = \"./ping.toml\"\n").expect("write");
+        let err = load(&dir.join("entry.toml")).unwrap_err().to_string();
+        assert!(
+            err.contains("pong.toml") && err.contains("closes a cycle") && !err.contains("entry"),
+            "{err}"
+        );
+        assert_eq!(err.matches("ping.toml").count(), 3, "{err}");
+        // A long chain without a cycle loads (the shipped ablations are 8 files deep).
+        for i in 0..16 {
+            let base = if i == 0 {
+                "base.toml".to_owned()
+            } else {
+                format!("c{}.toml", i - 1)
+            };
+            let text = format!("extends = \"{base}\"\n[sac]\ngamma = 0.{}\n", 80 + i);
+            std::fs::write(dir.join(format!("c{i}.toml")), text).expect("write");
+        }
+        let c = load(&dir.join("c15.toml")).expect("a 17-file chain");
+        assert_eq!(c.sac.gamma, 0.95);
         // `extends` is a file name, not anything else.
         std::fs::write(dir.join("num.toml"), "extends = 3\n").expect("write");
         let err = load(&dir.join("num.toml")).unwrap_err().to_string();
