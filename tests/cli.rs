@@ -479,7 +479,7 @@ fn report_evaluates_the_runs_it_finds_and_says_what_is_missing() {
     assert_eq!(
         kept(&again).expect("kept again"),
         kept(&out).expect("kept"),
-        "a kept policy file is copied byte for byte, not written out again"
+        "a kept policy file has the same bytes on every report"
     );
     for figure in [
         "training-return",

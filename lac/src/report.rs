@@ -532,17 +532,8 @@ fn keep_runs(dir: &Path, results: &[AlgorithmResult]) -> Result<Option<PathBuf>>
                 } else {
                     to.join("policy.safetensors")
                 };
-                // A policy file already (a selected one, or one an earlier report kept) is
-                // copied as it is, so the kept file is the one that was evaluated, byte for
-                // byte, whichever version of the learner wrote it.
-                if checkpoint.file_name() == into.file_name() {
-                    std::fs::copy(checkpoint, &into).with_context(|| {
-                        format!("cannot copy {} to {}", checkpoint.display(), into.display())
-                    })?;
-                } else {
-                    std::fs::write(&into, policy.to_safetensors()?)
-                        .with_context(|| format!("cannot write {}", into.display()))?;
-                }
+                std::fs::write(&into, policy.to_safetensors()?)
+                    .with_context(|| format!("cannot write {}", into.display()))?;
             }
             wrote = true;
         }
