@@ -1112,6 +1112,19 @@ fn eval_needs_a_policy_or_a_checkpoint_and_names_a_bad_one() {
         "{}",
         stderr(&output)
     );
+    // A missing file: the operating system's words once, though the checkpoint error quotes
+    // them and also gives them as its cause.
+    let output = lac(&[
+        "eval",
+        "--checkpoint",
+        "results/missing.safetensors",
+        "--episodes",
+        "1",
+    ]);
+    assert_eq!(output.status.code(), Some(1));
+    let err = stderr(&output);
+    assert!(err.contains("results/missing.safetensors"), "{err}");
+    assert_eq!(err.matches("(os error 2)").count(), 1, "{err}");
 }
 
 #[test]

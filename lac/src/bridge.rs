@@ -311,10 +311,13 @@ pub fn run(args: &BridgeArgs, config: Option<&Path>) -> Result<ExitCode> {
             Err(e) => {
                 ran += 1;
                 failures += 1;
-                eprintln!("lac bridge: episode {episode} stopped: {e:#}");
+                eprintln!(
+                    "lac bridge: episode {episode} stopped: {}",
+                    crate::logging::error_line(&e)
+                );
                 print(format_args!(
                     "{}",
-                    serde_json::json!({ "episode": episode, "error": format!("{e:#}") })
+                    serde_json::json!({ "episode": episode, "error": crate::logging::error_line(&e) })
                 ))?;
             }
         }

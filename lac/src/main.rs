@@ -37,7 +37,7 @@ fn main() -> ExitCode {
     match run() {
         Ok(code) => code,
         Err(err) => {
-            eprintln!("error: {err:#}");
+            eprintln!("error: {}", logging::error_line(err.as_ref()));
             ExitCode::FAILURE
         }
     }
