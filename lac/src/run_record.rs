@@ -4,6 +4,7 @@
 //! from, the command line, the seed, when), so that a checkpoint found later says what produced
 //! it, and a resume under different settings is refused.
 
+use std::io::Write as _;
 use std::path::Path;
 use std::time::{SystemTime, UNIX_EPOCH};
 
@@ -135,11 +136,9 @@ pub fn read(dir: &Path) -> Result<Option<RunRecord>> {
     Ok(Some(record))
 }
 
-/// Writes `bytes` to `path` through a temporary file beside it, so that a reader never sees
-/// half a file.
+/// Writes `bytes` to `path` through a synced temporary file beside it
+/// ([`learner::checkpoint::replace_file`]), so that a reader never sees half a file.
 fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
-    let tmp = path.with_extension("tmp");
-    std::fs::write(&tmp, bytes).with_context(|| format!("cannot write {}", tmp.display()))?;
-    std::fs::rename(&tmp, path)
-        .with_context(|| format!("cannot rename {} to {}", tmp.display(), path.display()))
+    learner::checkpoint::replace_file(path, |out| out.write_all(bytes))
+        .with_context(|| format!("cannot write {}", path.display()))
 }

@@ -134,10 +134,8 @@ impl Selection {
         let keep = self.best.is_none_or(|b| score >= b);
         if keep {
             let path = self.dir.join(SELECTED_FILE);
-            let tmp = path.with_extension("safetensors.tmp");
-            std::fs::write(&tmp, policy.to_safetensors()?)
-                .with_context(|| format!("cannot write {}", tmp.display()))?;
-            std::fs::rename(&tmp, &path)
+            let bytes = policy.to_safetensors()?;
+            learner::checkpoint::replace_file(&path, |out| out.write_all(&bytes))
                 .with_context(|| format!("cannot write {}", path.display()))?;
             (self.best, self.selected_at) = (Some(score), Some(env_steps));
         }

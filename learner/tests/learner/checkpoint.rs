@@ -1,6 +1,7 @@
 //! Checkpoints: an exact round trip, exact resumption (N updates, save, load, M more equals N+M
 //! straight through), refusal of mismatched networks, the policy read from a file, and files
-//! that are byte-reproducible and what the safetensors crate itself would write.
+//! that are byte-reproducible and what the safetensors crate itself would write, and files
+//! replaced whole or not at all.
 
 use learner::bench::random_replay;
 use learner::{
@@ -285,5 +286,41 @@ fn the_same_weights_give_the_same_bytes_as_the_safetensors_crate_lays_them_out()
         assert!(a == b, "{kind}: two saves differ");
         assert_eq!(split(&a), rewritten_by_safetensors(&a), "{kind}");
     }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_failed_write_leaves_the_old_file_and_no_temporary_one() {
+    use learner::checkpoint::replace_file;
+    use std::io::Write;
+    let dir = temp_dir("replace-file");
+    let path = dir.join("learner.safetensors");
+    replace_file(&path, |out| out.write_all(b"first")).expect("written");
+    assert_eq!(std::fs::read(&path).unwrap(), b"first");
+
+    // The writer fails part-way, after some bytes have gone out.
+    let err = replace_file(&path, |out| {
+        out.write_all(b"half of the sec")?;
+        Err(std::io::Error::other("disk full"))
+    })
+    .expect_err("the writer's error");
+    assert_eq!(err.to_string(), "disk full");
+    assert_eq!(
+        std::fs::read(&path).unwrap(),
+        b"first",
+        "the old file stays"
+    );
+    let names: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .collect();
+    assert_eq!(names, ["learner.safetensors"], "no temporary file left");
+
+    replace_file(&path, |out| out.write_all(b"second")).expect("written");
+    assert_eq!(std::fs::read(&path).unwrap(), b"second");
+    // A file in a directory that does not exist: the file system's error, nothing written.
+    let missing = dir.join("no-such-dir").join("x.safetensors");
+    let err = replace_file(&missing, |out| out.write_all(b"x")).expect_err("no directory");
+    assert_eq!(err.kind(), std::io::ErrorKind::NotFound);
     std::fs::remove_dir_all(&dir).unwrap();
 }
