@@ -629,6 +629,51 @@ fn eval_scripted_reports_its_episodes_as_one_json_object() {
 }
 
 #[test]
+fn eval_runs_each_material_with_the_hole_error_too() {
+    let run = |scenario: &str| -> serde_json::Value {
+        let output = lac(&[
+            "eval",
+            "--policy",
+            "scripted",
+            "--scenario",
+            scenario,
+            "--episodes",
+            "1",
+            "--seed",
+            "2000001",
+            "--json",
+            "--per-episode",
+        ]);
+        assert_eq!(output.status.code(), Some(0), "{}", stderr(&output));
+        serde_json::from_str(&stdout(&output)).expect("one JSON object")
+    };
+    let both = run("materials-hole-error");
+    let names: Vec<&str> = both["scenarios"]
+        .as_array()
+        .expect("one per material")
+        .iter()
+        .filter_map(|s| s["scenario"].as_str())
+        .collect();
+    assert_eq!(
+        names,
+        [
+            "material:kl_bl+hole-error",
+            "material:kl_bs+hole-error",
+            "material:ks_bl+hole-error",
+            "material:ks_bs+hole-error"
+        ]
+    );
+    // The same seed on the same mount, with and without the hole moved: another episode.
+    let plain = run("materials");
+    let episode = |v: &serde_json::Value| v["scenarios"][0]["episodes"][0].clone();
+    assert_ne!(
+        episode(&both)["max_force"],
+        episode(&plain)["max_force"],
+        "{both} {plain}"
+    );
+}
+
+#[test]
 fn eval_per_episode_lists_each_seed_with_what_the_summary_counts() {
     // The scripted policy's hole-error episodes from `seed`, with the per-episode list.
     let per_episode = |episodes: &str, seed: &str| -> serde_json::Value {

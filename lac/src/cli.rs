@@ -357,6 +357,8 @@ pub enum EvalScenario {
     HoleError,
     /// Each of the four material environments in turn (paper test 2, Tables II and III).
     Materials,
+    /// Each material with the hole-centre error as well (not in the paper): both tests at once.
+    MaterialsHoleError,
 }
 
 impl EvalScenario {
@@ -366,6 +368,7 @@ impl EvalScenario {
             EvalScenario::Nominal => "nominal",
             EvalScenario::HoleError => "hole-error",
             EvalScenario::Materials => "materials",
+            EvalScenario::MaterialsHoleError => "materials-hole-error",
         }
     }
 }

@@ -104,8 +104,25 @@ pub(crate) fn mean_std(xs: &[f64]) -> Option<(f64, f64)> {
 }
 
 /// The scenarios `scenario` stands for, each with its name in reports and recordings: one, or
-/// one per material.
+/// one per material (`material:<name>`, with the hole error `material:<name>+hole-error`).
 pub(crate) fn scenarios(cfg: &Config, scenario: EvalScenario) -> Vec<(String, Scenario)> {
+    let materials = |hole_error: bool| -> Vec<(String, Scenario)> {
+        let suffix = if hole_error { "+hole-error" } else { "" };
+        cfg.sim
+            .materials
+            .iter()
+            .enumerate()
+            .map(|(i, m)| {
+                (
+                    format!("material:{}{suffix}", m.name),
+                    Scenario {
+                        hole_error,
+                        mount: MountChoice::Material(i),
+                    },
+                )
+            })
+            .collect()
+    };
     match scenario {
         EvalScenario::Nominal => vec![(scenario.name().to_owned(), Scenario::NOMINAL)],
         EvalScenario::HoleError => vec![(
@@ -116,30 +133,19 @@ pub(crate) fn scenarios(cfg: &Config, scenario: EvalScenario) -> Vec<(String, Sc
             },
         )],
         // One line per material, as the paper's Tables II and III.
-        EvalScenario::Materials => cfg
-            .sim
-            .materials
-            .iter()
-            .enumerate()
-            .map(|(i, m)| {
-                (
-                    format!("material:{}", m.name),
-                    Scenario {
-                        hole_error: false,
-                        mount: MountChoice::Material(i),
-                    },
-                )
-            })
-            .collect(),
+        EvalScenario::Materials => materials(false),
+        EvalScenario::MaterialsHoleError => materials(true),
     }
 }
 
-/// The scenario a report or recording names (`nominal`, `hole-error`, `material:<name>`).
+/// The scenario a report or recording names (`nominal`, `hole-error`, `material:<name>`,
+/// `material:<name>+hole-error`).
 pub(crate) fn scenario_named(cfg: &Config, name: &str) -> Result<Scenario> {
     [
         EvalScenario::Nominal,
         EvalScenario::HoleError,
         EvalScenario::Materials,
+        EvalScenario::MaterialsHoleError,
     ]
     .into_iter()
     .flat_map(|s| scenarios(cfg, s))
