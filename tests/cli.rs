@@ -337,7 +337,11 @@ fn report_evaluates_the_runs_it_finds_and_says_what_is_missing() {
             "material:kl_bl",
             "material:kl_bs",
             "material:ks_bl",
-            "material:ks_bs"
+            "material:ks_bs",
+            "material:kl_bl+hole-error",
+            "material:kl_bs+hole-error",
+            "material:ks_bl+hole-error",
+            "material:ks_bs+hole-error"
         ]
     );
     for s in algorithms[0]["scenarios"].as_array().expect("scenarios") {
@@ -349,7 +353,7 @@ fn report_evaluates_the_runs_it_finds_and_says_what_is_missing() {
     }
     // The search runs LAC's own checkpoints (lac-search.toml's run.name is LAC's).
     assert_eq!(algorithms[6]["runs"], algorithms[0]["runs"]);
-    assert_eq!(algorithms[6]["scenarios"].as_array().map(Vec::len), Some(6));
+    assert_eq!(algorithms[6]["scenarios"].as_array().map(Vec::len), Some(10));
     // The nominal figures are `lac eval`'s on the same checkpoint, scenario and seeds.
     let checkpoint = runs.join("lac/seed-1/learner.safetensors");
     let eval = lac(&[
@@ -380,6 +384,15 @@ fn report_evaluates_the_runs_it_finds_and_says_what_is_missing() {
         md.contains("not tested: no checkpoint of LAC w/ fixed Imp"),
         "{md}"
     );
+    // Beyond the paper: each material with the hole error, LAC's row with its 2 trials each.
+    let (_, both) = md
+        .split_once("## Hole-centre error on each material (not in the paper)")
+        .expect("the materials-with-hole-error table");
+    let lac_row = both
+        .lines()
+        .find(|l| l.starts_with("| LAC |"))
+        .expect("LAC's row");
+    assert_eq!(lac_row.matches("/2, ").count(), 4, "{lac_row}");
     // LAC's hole-error rate has its Wilson interval, in the table and in the JSON; a claim
     // about the ablations, untested, has none.
     assert!(

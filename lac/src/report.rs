@@ -6,7 +6,8 @@
 //! was given (`configs/lac.toml`, `td3.toml`, `sac.toml`, `lac-fixed-imp.toml`,
 //! `lac-no-lstm.toml`). A run of one is a directory `<runs>/<run.name>/seed-<N>/` as `lac train`
 //! writes it: its `curve.csv` feeds the training curves, its `learner.safetensors` the
-//! evaluations (nominal, hole error, the four materials: `lac eval`'s scenarios and seeds; a
+//! evaluations (nominal, hole error, the four materials, and, not in the paper, the four
+//! materials with the hole error: `lac eval`'s scenarios and seeds; a
 //! `policy.safetensors`, the actor alone, does as well; a `selected.safetensors`, the policy
 //! `lac train --select` validated best, goes first, and the runs table says so; its `run.json`,
 //! when it has one, gives the commits it was trained at). The report
@@ -350,6 +351,7 @@ pub fn run(args: &ReportArgs, config: Option<&Path>) -> Result<ExitCode> {
             EvalScenario::Nominal,
             EvalScenario::HoleError,
             EvalScenario::Materials,
+            EvalScenario::MaterialsHoleError,
         ] {
             for (scenario_name, scenario) in eval::scenarios(&cfg, kind) {
                 let params = EnvParams::from_config(&cfg, scenario);
@@ -2065,6 +2067,46 @@ fn markdown(c: &Page<'_>) -> String {
             }
             let _ = writeln!(m);
         }
+    }
+    let _ = writeln!(
+        m,
+        "\n## Hole-centre error on each material (not in the paper)\n"
+    );
+    let _ = writeln!(
+        m,
+        "Both of the paper's tests at once: the hole {}-{} mm off on each material's mount \
+         (`lac eval --scenario materials-hole-error`). Successes, then the maximum contact force, \
+         mean ± std over every trial, N.\n",
+        c.cfg.task.hole_error_mm[0], c.cfg.task.hole_error_mm[1]
+    );
+    let _ = write!(m, "| algorithm |");
+    for name in &materials {
+        let _ = write!(m, " {name} |");
+    }
+    let _ = writeln!(m, "\n| --- |{}", " --- |".repeat(materials.len()));
+    for a in &evaluated {
+        let _ = write!(m, "| {} |", a.name);
+        for name in &materials {
+            let key = format!("material:{name}+hole-error");
+            let cell = a
+                .scenarios
+                .iter()
+                .find(|s| s.scenario == key)
+                .map_or("-".into(), |r| {
+                    format!(
+                        "{}/{}, {}",
+                        r.pooled.successes,
+                        r.pooled.trials,
+                        pm(
+                            Some(r.pooled.max_force_mean),
+                            Some(r.pooled.max_force_std),
+                            1
+                        )
+                    )
+                });
+            let _ = write!(m, " {cell} |");
+        }
+        let _ = writeln!(m);
     }
     let _ = writeln!(
         m,
