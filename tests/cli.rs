@@ -353,7 +353,10 @@ fn report_evaluates_the_runs_it_finds_and_says_what_is_missing() {
     }
     // The search runs LAC's own checkpoints (lac-search.toml's run.name is LAC's).
     assert_eq!(algorithms[6]["runs"], algorithms[0]["runs"]);
-    assert_eq!(algorithms[6]["scenarios"].as_array().map(Vec::len), Some(10));
+    assert_eq!(
+        algorithms[6]["scenarios"].as_array().map(Vec::len),
+        Some(10)
+    );
     // The nominal figures are `lac eval`'s on the same checkpoint, scenario and seeds.
     let checkpoint = runs.join("lac/seed-1/learner.safetensors");
     let eval = lac(&[
