@@ -642,3 +642,55 @@ fn materials_record_one_file_each_and_a_damaged_file_is_a_clear_error() {
         text(&out.stderr)
     );
 }
+
+#[test]
+fn a_material_with_the_hole_error_records_under_its_own_name_and_replays_the_same() {
+    let scratch = Scratch::new("materials-hole-error");
+    // Long enough to reach the face: before it, a hole moved across changes nothing observed.
+    let config = scratch.short_config(60);
+    let (report, dir) = eval_recording(
+        &scratch,
+        &config,
+        &[
+            "--episodes",
+            "1",
+            "--scenario",
+            "materials-hole-error",
+            "--seed",
+            "9",
+        ],
+    );
+    let scenarios = report["scenarios"].as_array().expect("one per material");
+    let names = files(&dir);
+    assert_eq!(names.len(), scenarios.len(), "{names:?}");
+    for s in scenarios {
+        let scenario = s["scenario"].as_str().expect("name");
+        let material = scenario
+            .strip_prefix("material:")
+            .and_then(|m| m.strip_suffix("+hole-error"))
+            .expect("material:<name>+hole-error");
+        let file = format!("material-{material}+hole-error-9.mcap");
+        assert!(names.contains(&file), "{file} in {names:?}");
+        check_episode(&dir.join(&file), 9, scenario, "scripted", 60);
+        // The replay finds the scenario by its recorded name, hole error and mount both.
+        replayed_the_same(&dir.join(&file));
+    }
+    // Renamed the plain material, the same episode replays differently: the name carries the
+    // hole error.
+    let bytes = std::fs::read(dir.join("material-kl_bl+hole-error-9.mcap")).expect("recording");
+    let renamed = scratch.path("renamed.mcap");
+    let edited = rewrite(
+        &bytes,
+        |_, _| {},
+        |name, m| {
+            if name == "lac.episode" {
+                m.insert("scenario".to_owned(), "material:kl_bl".to_owned());
+            }
+        },
+    );
+    std::fs::write(&renamed, edited).expect("written");
+    let out = replay(&renamed);
+    let stdout = text(&out.stdout);
+    assert_eq!(out.status.code(), Some(3), "{stdout}{}", text(&out.stderr));
+    assert!(stdout.contains("replay     DIFFERS: step "), "{stdout}");
+}
