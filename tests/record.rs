@@ -522,6 +522,26 @@ fn replay(path: &Path) -> Output {
     lac(&["replay", path.to_str().expect("utf-8")])
 }
 
+/// Replays the recording `bytes` with its `lac.episode` metadata's `key` set to `value`,
+/// checks that it differs (exit 3) and returns what the replay printed.
+fn replay_differs_with(scratch: &Scratch, bytes: &[u8], key: &str, value: &str) -> String {
+    let path = scratch.path(&format!("{key}.mcap"));
+    let edited = rewrite(
+        bytes,
+        |_, _| {},
+        |name, m| {
+            if name == "lac.episode" {
+                m.insert(key.to_owned(), value.to_owned());
+            }
+        },
+    );
+    std::fs::write(&path, edited).expect("written");
+    let out = replay(&path);
+    let stdout = text(&out.stdout);
+    assert_eq!(out.status.code(), Some(3), "{stdout}{}", text(&out.stderr));
+    stdout
+}
+
 #[test]
 fn replay_catches_a_tampered_action_and_a_tampered_seed() {
     let scratch = Scratch::new("tamper");
@@ -568,20 +588,7 @@ fn replay_catches_a_tampered_action_and_a_tampered_seed() {
     );
 
     // Another seed draws another episode: it differs from the first observation on.
-    let reseeded = scratch.path("seed.mcap");
-    let edited = rewrite(
-        &bytes,
-        |_, _| {},
-        |name, m| {
-            if name == "lac.episode" {
-                m.insert("seed".to_owned(), "6".to_owned());
-            }
-        },
-    );
-    std::fs::write(&reseeded, edited).expect("written");
-    let out = replay(&reseeded);
-    let stdout = text(&out.stdout);
-    assert_eq!(out.status.code(), Some(3), "{stdout}{}", text(&out.stderr));
+    let stdout = replay_differs_with(&scratch, &bytes, "seed", "6");
     assert!(
         stdout.contains("replay     DIFFERS: step 0: the observation's"),
         "{stdout}"
@@ -678,19 +685,6 @@ fn a_material_with_the_hole_error_records_under_its_own_name_and_replays_the_sam
     // Renamed the plain material, the same episode replays differently: the name carries the
     // hole error.
     let bytes = std::fs::read(dir.join("material-kl_bl+hole-error-9.mcap")).expect("recording");
-    let renamed = scratch.path("renamed.mcap");
-    let edited = rewrite(
-        &bytes,
-        |_, _| {},
-        |name, m| {
-            if name == "lac.episode" {
-                m.insert("scenario".to_owned(), "material:kl_bl".to_owned());
-            }
-        },
-    );
-    std::fs::write(&renamed, edited).expect("written");
-    let out = replay(&renamed);
-    let stdout = text(&out.stdout);
-    assert_eq!(out.status.code(), Some(3), "{stdout}{}", text(&out.stderr));
+    let stdout = replay_differs_with(&scratch, &bytes, "scenario", "material:kl_bl");
     assert!(stdout.contains("replay     DIFFERS: step "), "{stdout}");
 }

@@ -2031,11 +2031,7 @@ fn markdown(c: &Page<'_>) -> String {
                 "over the successful trials; successes after the steps"
             }
         );
-        let _ = write!(m, "| algorithm |");
-        for name in &materials {
-            let _ = write!(m, " {name} |");
-        }
-        let _ = writeln!(m, "\n| --- |{}", " --- |".repeat(materials.len()));
+        material_head(&mut m, &materials);
         for a in &evaluated {
             let _ = write!(m, "| {} |", a.name);
             for name in &materials {
@@ -2079,11 +2075,7 @@ fn markdown(c: &Page<'_>) -> String {
          mean ± std over every trial, N.\n",
         c.cfg.task.hole_error_mm[0], c.cfg.task.hole_error_mm[1]
     );
-    let _ = write!(m, "| algorithm |");
-    for name in &materials {
-        let _ = write!(m, " {name} |");
-    }
-    let _ = writeln!(m, "\n| --- |{}", " --- |".repeat(materials.len()));
+    material_head(&mut m, &materials);
     for a in &evaluated {
         let _ = write!(m, "| {} |", a.name);
         for name in &materials {
@@ -2119,6 +2111,14 @@ fn markdown(c: &Page<'_>) -> String {
     m
 }
 
+/// The head of a table with one column per material: `| algorithm | kl_bl | ... |` and its rule.
+fn material_head(m: &mut String, materials: &[&str]) {
+    let _ = write!(m, "| algorithm |");
+    for name in materials {
+        let _ = write!(m, " {name} |");
+    }
+    let _ = writeln!(m, "\n| --- |{}", " --- |".repeat(materials.len()));
+}
 #[cfg(test)]
 mod tests {
     use super::*;
