@@ -2119,6 +2119,7 @@ fn material_head(m: &mut String, materials: &[&str]) {
     }
     let _ = writeln!(m, "\n| --- |{}", " --- |".repeat(materials.len()));
 }
+
 #[cfg(test)]
 mod tests {
     use super::*;
